@@ -1,0 +1,101 @@
+"""`driveline`: the command line of the project.
+
+sim_core's own commands (simulate, modes, study, validate) live here; commands that
+need ROS or CAN (rig, bag, can-sim) are plugged in through the entry-point group
+``driveline.commands`` so that sim_core never imports them.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any, Callable
+
+from .params import ParameterError, VehicleModel, load_params, parse_override
+
+
+class CommandError(Exception):
+    """A user-facing error: printed without a traceback, exit status 2."""
+
+
+def add_params_options(p: argparse.ArgumentParser) -> None:
+    """--params FILE and --set dotted.key=value, shared by every command."""
+    p.add_argument("--params", metavar="FILE", help="vehicle parameter file (YAML/TOML); default: built-in reference vehicle")
+    p.add_argument("--set", metavar="KEY=VALUE", action="append", default=[],
+                   help="override one parameter, e.g. --set clutch.mu_kinetic=0.25 (repeatable)")
+
+
+def params_from_args(args: argparse.Namespace) -> VehicleModel:
+    overrides = dict(parse_override(s) for s in getattr(args, "set", []) or [])
+    return load_params(getattr(args, "params", None), overrides)
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Plain JSON types; NaN/inf become null (strict JSON)."""
+    import numpy as np
+
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.bool_):
+        return bool(obj)
+    return obj
+
+
+def print_json(obj: Any) -> None:
+    print(json.dumps(to_jsonable(obj), indent=2))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="driveline",
+        description="FWD driveline snap-start simulator (sim_core), ROS 2 node, CAN bridge and bags.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    from . import commands
+
+    commands.register(sub)
+    for ep in sorted(entry_points(group="driveline.commands"), key=lambda e: e.name):
+        try:
+            register: Callable = ep.load()
+        except Exception as exc:  # a broken plug-in must not take the core commands down
+            print(f"driveline: command {ep.name!r} unavailable: {exc}", file=sys.stderr)
+            continue
+        register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ParameterError, CommandError, FileNotFoundError) as exc:
+        print(f"driveline {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+def out_dir(args: argparse.Namespace) -> Path | None:
+    if getattr(args, "out", None):
+        d = Path(args.out)
+        d.mkdir(parents=True, exist_ok=True)
+        return d
+    return None
+
+
+if __name__ == "__main__":
+    sys.exit(main())

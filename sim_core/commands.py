@@ -1,0 +1,166 @@
+"""sim_core's sub-commands of `driveline`: simulate, modes, study, validate."""
+from __future__ import annotations
+
+import argparse
+
+from .cli import CommandError, add_params_options, out_dir, params_from_args, print_json
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="run a scenario (default: nominal snap-start) and print the peak table")
+    add_params_options(p)
+    p.add_argument("--scenario", default="snap_start",
+                   help="built-in scenario name or YAML file (built in: snap_start, snap_start_reverse, rolling_back_drop)")
+    p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
+    p.add_argument("--out", metavar="DIR", help="write PNG plots and the histories (CSV) here")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("modes", help="natural frequencies, mode shapes and modal damping of the free linear system")
+    add_params_options(p)
+    p.add_argument("--out", metavar="DIR", help="write the mode-shape plot here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_modes)
+
+    from . import studies
+
+    p = sub.add_parser("study", help="one of the study's parametric families, as a table and an overlay plot")
+    add_params_options(p)
+    p.add_argument("name", choices=sorted(studies.STUDIES), help="which family")
+    p.add_argument("--out", metavar="DIR", help="write the overlay plot and table here")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_study)
+
+    p = sub.add_parser("validate", help="compare a simulation with measured wheel-torque histories (CSV: time, LH, RH)")
+    add_params_options(p)
+    p.add_argument("measured", help="CSV file with columns time_s, lh_nm, rh_nm (a header row is allowed)")
+    p.add_argument("--scenario", default="snap_start")
+    p.add_argument("--out", metavar="DIR", help="write the comparison plot here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_validate)
+
+
+# -- simulate --------------------------------------------------------------------------
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .batch import simulate
+    from .report import peak_table_text, targets, targets_table_text
+    from .scenario import load_scenario
+
+    params = params_from_args(args)
+    scenario = load_scenario(args.scenario)
+    if args.duration is not None:
+        if not args.duration > 0:
+            raise CommandError("--duration must be > 0")
+        scenario = scenario.replace(duration_s=args.duration)
+    history = simulate(scenario, params)
+    summary = history.summary()
+    checks = targets(history) if scenario.name == "snap_start" else []
+    d = out_dir(args)
+    files = []
+    if d is not None:
+        from .plots import plot_history
+
+        files.append(str(history.write_csv(d / f"{scenario.name}_history.csv")))
+        files += [str(f) for f in plot_history(history, d, scenario.name)]
+    if args.json:
+        summary["scenario"] = scenario.name
+        summary["targets"] = [c.as_dict() for c in checks]
+        summary["files"] = files
+        print_json(summary)
+        return 0
+    print(f"scenario: {scenario.name} ({scenario.gear} gear, {scenario.duration_s:g} s, "
+          f"engine held at {scenario.engine_speed_rpm:g} r/min, clamp ramp {scenario.clamp_ramp_s:g} s)")
+    print(f"parameters: {params.name} ({params.source})\n")
+    print(peak_table_text(history))
+    if checks:
+        print("\npaper vs this model (nominal snap-start targets)\n")
+        print(targets_table_text(checks))
+    if files:
+        print("\nwrote:\n  " + "\n  ".join(files))
+    return 0
+
+
+# -- modes -----------------------------------------------------------------------------
+def cmd_modes(args: argparse.Namespace) -> int:
+    from .linear import modes
+    from .report import modes_text
+
+    params = params_from_args(args)
+    md = modes(params)
+    d = out_dir(args)
+    files = []
+    if d is not None:
+        from .plots import plot_modes
+
+        files.append(str(plot_modes(md, d)))
+    if args.json:
+        from .layout import ELEMENTS
+
+        print_json({
+            "dof": list(md.dof_names),
+            "natural_frequencies_hz": md.natural_frequencies_hz,
+            "mode_shapes": md.mode_shapes.T,  # one row per mode
+            "modal_damping_ratios": md.modal_damping_ratios,
+            "tyre_energy_fraction": md.tyre_energy_fraction,
+            "element_damping": {e.name: c for e, c in zip(ELEMENTS, md.element_damping_nm_s_per_rad)},
+            "mass_matrix": md.mass_matrix,
+            "stiffness_matrix": md.stiffness_matrix,
+            "modal_damping_matrix": md.modal_damping_matrix_physical,
+            "fitted_damping_matrix": md.fitted_damping_matrix,
+            "damping_fit_relative_error": md.fit_relative_error,
+            "files": files,
+        })
+        return 0
+    print(modes_text(md))
+    if files:
+        print("\nwrote:\n  " + "\n  ".join(files))
+    return 0
+
+
+# -- study -----------------------------------------------------------------------------
+def cmd_study(args: argparse.Namespace) -> int:
+    from . import studies
+
+    params = params_from_args(args)
+    result = studies.run_study(args.name, params, jobs=args.jobs, progress=not args.json)
+    d = out_dir(args)
+    files = []
+    if d is not None:
+        files = [str(f) for f in studies.write_outputs(result, d)]
+    if args.json:
+        out = result.as_dict()
+        out["files"] = files
+        print_json(out)
+        return 0
+    print(studies.table_text(result))
+    if files:
+        print("\nwrote:\n  " + "\n  ".join(files))
+    return 0
+
+
+# -- validate --------------------------------------------------------------------------
+def cmd_validate(args: argparse.Namespace) -> int:
+    from .batch import simulate
+    from .scenario import load_scenario
+    from .validation import compare, load_measured, report_text
+
+    params = params_from_args(args)
+    measured = load_measured(args.measured)
+    history = simulate(load_scenario(args.scenario), params)
+    result = compare(history, measured)
+    d = out_dir(args)
+    files = []
+    if d is not None:
+        from .plots import plot_validation
+
+        files.append(str(plot_validation(history, measured, result, d)))
+    if args.json:
+        out = result.as_dict()
+        out["files"] = files
+        print_json(out)
+        return 0
+    print(report_text(result))
+    if files:
+        print("\nwrote:\n  " + "\n  ".join(files))
+    return 0

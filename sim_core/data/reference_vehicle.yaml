@@ -1,0 +1,95 @@
+# Reference vehicle: a C-segment front-wheel-drive hatchback, 1.6 l petrol, 6-speed
+# manual, 205/55 R16 tyres. Every value is either a public figure or an engineering
+# estimate with its reasoning. The set is calibrated against the targets of the
+# snap-start study (spec: shared/spec/driveline-model.md); the calibration knobs and
+# how each was set are marked CAL. Re-check with `driveline simulate` and `driveline modes`.
+name: reference C-segment FWD, 6-speed manual
+
+engine:
+  inertia_kg_m2: 0.20            # 1.6 l four + dual-mass-free flywheel: mid of the 0.15-0.25 typical range
+  full_load_speed_rpm: [0, 600, 1000, 1500, 2000, 2400, 3000, 4000, 5000, 6000, 6500]
+  full_load_torque_nm: [0, 95, 125, 145, 155, 160, 162, 160, 150, 135, 120]  # 1.6 Ti-VCT-like: ~150-160 N m mid-range
+  friction_torque_nm: 8.0        # motoring friction ~8-12 N m for a 1.6 l at low speed
+  friction_nm_per_rad_s: 0.02    # rises to ~15 N m at 3000 r/min (pumping + rubbing)
+  idle_speed_rpm: 800            # typical warm idle
+  idle_gain_per_rad_s: 0.02      # idle controller: full throttle authority 50 rad/s below idle
+  governor_gain_per_rad_s: 0.03  # speed governor (driver + EMS launch limiter), ~3 % throttle per rad/s
+  governor_integral_gain_per_rad: 0.15  # removes the steady error within ~0.3 s
+  rev_limit_rpm: 6500            # set-point when no launch speed is asked for
+
+clutch:
+  plate_inertia_kg_m2: 0.012     # 228 mm driven plate with damper hub and springs
+  faces: 2                       # single plate, two facings
+  facing_outer_radius_m: 0.114   # 228 mm facing OD
+  facing_inner_radius_m: 0.078   # 156 mm facing ID -> uniform-pressure radius 0.0973 m
+  effective_radius_m: null       # derived from the facings (between the study's 0.09 and 0.10 m)
+  mu_static: 0.32                # static above kinetic by ~0.05 (organic facings)
+  mu_kinetic: 0.27               # the study's nominal
+  mu_kinetic_gradient_s_per_m: 0.0  # constant mu_k nominal; studies use +-0.005 s/m
+  max_clamp_load_n: 5200         # CAL: 4.5-6 kN diaphragm spring; set so the peak driveshaft torques match
+  stick_window_rad_s: 0.01       # Karnopp window of the study
+  release:
+    pedal_points: [0.0, 0.15, 0.35, 0.55, 0.70, 1.0]          # 0 = pedal up
+    clamp_fraction_points: [1.0, 1.0, 0.75, 0.20, 0.0, 0.0]  # bite point near 0.6 of travel, free play at both ends
+    rate_limit_n_per_s: 52000    # hydraulic release lets the load rise at most ~0.1 s for full engagement
+
+damper:
+  drive_stage_stiffness_nm_per_deg: [0.3, 20.0]  # idle rattle stage, then the main drive stage
+  drive_stage_end_deg: [3.0, 11.0]               # 180 N m at the end of the drive stage (> engine max torque)
+  coast_stage_stiffness_nm_per_deg: [0.3, 12.0]
+  coast_stage_end_deg: [3.0, 8.0]
+  stop_stiffness_nm_per_rad: 40000               # stop pins: springs solid, hub on the plate
+  linearise_stage: 1                             # drive stage for the linear model
+
+gearbox:
+  input_shaft_inertia_kg_m2: 0.030  # CAL: input shaft + first pinion + every constant-mesh idler reflected to the input
+  first_gear_ratio: 3.58            # Ford/Getrag-Ford 6-speed manual (spec)
+  reverse_gear_ratio: 3.62          # typical reverse of the same family
+  mesh_stiffness_nm_per_rad: 150000 # ~4e8 N/m tooth-pair stiffness on a ~19 mm pinion base radius
+  mesh_half_backlash_deg: 0.15      # ~0.1 mm circumferential on the pinion
+  driven_gear_inertia_kg_m2: 0.004  # first-gear wheel, ~120 mm
+  synchro_inertia_kg_m2: 0.002      # hub and sleeve
+  synchro_stiffness_nm_per_rad: 80000  # dog teeth and hub splines
+  synchro_half_backlash_deg: 1.0    # dog-tooth lash, ~0.5 deg at the output shaft each side... total 2 deg
+  output_shaft_inertia_kg_m2: 0.003 # output shaft with final-drive pinion
+  output_shaft_stiffness_nm_per_rad: 60000  # short, stout shaft
+
+final_drive:
+  ratio: 4.06                        # spec
+  mesh_stiffness_nm_per_rad: 250000  # at the pinion
+  mesh_half_backlash_deg: 0.3        # ~0.12 mm on the pinion
+  differential_inertia_kg_m2: 0.06   # case + ring gear + planet set
+
+left:
+  spline_stiffness_nm_per_rad: 200000   # side-gear spline, short
+  spline_half_backlash_deg: 0.15        # ~0.3 deg total spline lash each side
+  inboard_joint_inertia_kg_m2: 0.003    # tripod joint housing
+  halfshaft_stiffness_nm_per_rad: 9000  # CAL: short solid LH shaft (~25 mm, 0.45 m) with joints; the stiffer side
+  hub_inertia_kg_m2: 0.60               # hub, 280 mm disc, 16" rim
+  tyre_stiffness_nm_per_rad: 15000      # CAL: soft end of 15-40 kN m/rad (tangential stiffness x R^2)
+  tyre_belt_inertia_kg_m2: 0.50         # 205/55 R16 belt and tread
+
+right:
+  spline_stiffness_nm_per_rad: 200000
+  spline_half_backlash_deg: 0.15
+  inboard_joint_inertia_kg_m2: 0.003
+  halfshaft_stiffness_nm_per_rad: 6000  # CAL: longer RH shaft (intermediate shaft geometry)
+  hub_inertia_kg_m2: 0.60
+  tyre_stiffness_nm_per_rad: 15000
+  tyre_belt_inertia_kg_m2: 0.50
+
+vehicle:
+  mass_kg: 1400                 # kerb + driver, within 1300-1500 kg
+  tyre_radius_m: 0.305          # loaded radius of 205/55 R16 (r0 = 0.316 m)
+  rolling_resistance_coeff: 0.012
+  drag_coeff: 0.30              # C-segment hatchback
+  frontal_area_m2: 2.2
+  air_density_kg_m3: 1.2
+  headwind_m_s: 0.0
+  grade_deg: 0.0                # level ground, as the snap-start
+  standstill_speed_m_s: 0.01    # rolling resistance fades to zero below this speed
+
+damping:
+  driveline_ratio: 0.03         # metallic driveline modes (study)
+  tyre_ratio: 0.125             # tyre-dominated modes (study)
+  tyre_energy_fraction: 0.5     # a mode is tyre-dominated when most of its strain energy is in the tyres

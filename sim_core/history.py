@@ -1,0 +1,195 @@
+"""Time histories of a run, and what engineers read off them (peaks, frequencies)."""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from . import kernel as K
+from .layout import ELEMENT_INDEX, ELEMENTS, INERTIAS, N_DOF, N_ELEM
+
+if TYPE_CHECKING:
+    from .params import VehicleModel
+
+PEAK_ROWS = tuple(e.name for e in ELEMENTS) + ("clutch",)
+
+
+def channel_names() -> list[str]:
+    names = ["time_s"]
+    names += [f"angle_{j}_rad" for j in INERTIAS]
+    names += [f"speed_{j}_rad_s" for j in INERTIAS]
+    names += [f"net_torque_{j}_nm" for j in INERTIAS]
+    names += [f"torque_{e.name}_nm" for e in ELEMENTS]
+    names += [f"deflection_{e.name}_rad" for e in ELEMENTS]
+    names += ["clutch_torque_nm", "clutch_slip_rad_s", "clutch_capacity_kinetic_nm",
+              "clutch_capacity_static_nm", "clutch_stuck", "clamp_load_n", "engine_torque_nm",
+              "throttle_effective", "energy_engine_j", "energy_clutch_slip_j",
+              "energy_damping_j", "energy_road_j"]
+    assert len(names) == K.N_CH
+    return names
+
+
+CHANNELS = channel_names()
+
+
+@dataclass(frozen=True)
+class Peak:
+    element: str
+    torque_nm: float  # signed value of largest magnitude
+    time_s: float
+
+
+@dataclass(frozen=True)
+class History:
+    data: np.ndarray  # (samples, K.N_CH), columns = CHANNELS
+    peaks: np.ndarray  # kernel peak table, every step: rows PEAK_ROWS; max, t_max, min, t_min
+    lockup_time_s: float | None  # last slip->stick transition, if stuck at the end
+    breakaways: int  # stick->slip transitions after a lock-up
+    step_s: float
+    params: "VehicleModel"
+    gear: str
+
+    # -- raw access --------------------------------------------------------------------
+    @property
+    def t(self) -> np.ndarray:
+        return self.data[:, K.CH_T]
+
+    def channel(self, name: str) -> np.ndarray:
+        try:
+            return self.data[:, CHANNELS.index(name)]
+        except ValueError:
+            raise KeyError(f"no channel {name!r}; see sim_core.history.CHANNELS") from None
+
+    def torque(self, element: str) -> np.ndarray:
+        return self.data[:, K.CH_ET + ELEMENT_INDEX[element]]
+
+    def deflection(self, element: str) -> np.ndarray:
+        return self.data[:, K.CH_ED + ELEMENT_INDEX[element]]
+
+    def speed(self, inertia: str) -> np.ndarray:
+        return self.data[:, K.CH_W + INERTIAS.index(inertia)]
+
+    # -- what the engineer reads ------------------------------------------------------------
+    def peak(self, element: str) -> Peak:
+        """Largest-magnitude torque over every 10 us step (not just recorded samples)."""
+        row = self.peaks[PEAK_ROWS.index(element)]
+        if abs(row[0]) >= abs(row[2]):
+            return Peak(element, float(row[0]), float(row[1]))
+        return Peak(element, float(row[2]), float(row[3]))
+
+    def peak_table(self) -> list[Peak]:
+        return [self.peak(name) for name in PEAK_ROWS]
+
+    def wheel_speed_final_rad_s(self) -> tuple[float, float]:
+        return float(self.speed("J10L")[-1]), float(self.speed("J10R")[-1])
+
+    def dominant_frequency_hz(self, element: str, after_s: float | None = None,
+                              window_s: float = 1.5) -> float:
+        """Strongest oscillation (FFT, Hann window) of an element torque after its peak."""
+        start = self.peak(element).time_s if after_s is None else after_s
+        return dominant_frequency_hz(self.t, self.torque(element), start, start + window_s)
+
+    def energy_balance(self) -> dict[str, float]:
+        """Engine work against kinetic + elastic energy + losses (J), at the end."""
+        x_end = self.data[-1]
+        x0 = self.data[0]
+        from .linear import inertias
+        J = inertias(self.params)
+        ke = lambda row: 0.5 * float(np.sum(J * row[K.CH_W:K.CH_W + N_DOF] ** 2))  # noqa: E731
+        pe_end = elastic_energy(self.params, self.gear, x_end[K.CH_ED:K.CH_ED + N_ELEM])
+        pe_0 = elastic_energy(self.params, self.gear, x0[K.CH_ED:K.CH_ED + N_ELEM])
+        en = x_end[K.CH_EN:K.CH_EN + 4] - x0[K.CH_EN:K.CH_EN + 4]
+        out = {
+            "engine_work_j": float(en[0]),
+            "kinetic_change_j": ke(x_end) - ke(x0),
+            "elastic_change_j": pe_end - pe_0,
+            "clutch_slip_loss_j": float(en[1]),
+            "damping_loss_j": float(en[2]),
+            "road_loss_j": float(en[3]),
+        }
+        sinks = sum(v for k, v in out.items() if k != "engine_work_j")
+        out["residual_j"] = out["engine_work_j"] - sinks
+        out["relative_residual"] = out["residual_j"] / abs(out["engine_work_j"]) if out["engine_work_j"] else math.nan
+        return out
+
+    # -- export ---------------------------------------------------------------------------
+    def write_csv(self, path: str | Path) -> Path:
+        path = Path(path)
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(CHANNELS)
+            w.writerows(np.round(self.data, 9).tolist())
+        return path
+
+    def summary(self) -> dict:
+        """The JSON-shaped summary of a run (see the CLI's ``simulate --json``)."""
+        lh, rh = self.wheel_speed_final_rad_s()
+        peaks = self.peak_table()
+        return {
+            "peak_torque_nm": {p.element: p.torque_nm for p in peaks},
+            "peak_time_s": {p.element: p.time_s for p in peaks},
+            "wheel_speed_final_rad_s": {"lh": lh, "rh": rh},
+            "engine_speed_final_rpm": float(self.speed("J1")[-1] * 60 / (2 * math.pi)),
+            "clutch_lockup_time_s": self.lockup_time_s,
+            "clutch_breakaways_after_lockup": self.breakaways,
+            "dominant_frequency_hz": {
+                "driveshaft_lh": self.dominant_frequency_hz("driveshaft_lh"),
+                "driveshaft_rh": self.dominant_frequency_hz("driveshaft_rh"),
+            },
+        }
+
+
+def elastic_energy(params: "VehicleModel", gear: str, deflections: np.ndarray) -> float:
+    """Spring energy stored at given element deflections (dead bands and damper stages)."""
+    from .linear import element_arrays
+    from .plant import damper_table
+
+    _, k, lash = element_arrays(params, gear)
+    total = 0.0
+    for e in range(N_ELEM):
+        d = float(deflections[e])
+        if e == 0:
+            total += damper_energy(params, d, damper_table(params))
+            continue
+        over = abs(d) - lash[e]
+        if over > 0:
+            total += 0.5 * k[e] * over * over
+    return total
+
+
+def damper_energy(params: "VehicleModel", d: float, table) -> float:
+    """Integral of the damper characteristic from 0 to d (exact for piecewise linear)."""
+    xs, ts = table
+    k_stop = params.damper.stop_stiffness_nm_per_rad
+    grid = np.linspace(0.0, d, 2001)
+    tq = np.interp(grid, xs, ts)
+    hi, lo = grid > xs[-1], grid < xs[0]
+    tq[hi] = ts[-1] + k_stop * (grid[hi] - xs[-1])
+    tq[lo] = ts[0] + k_stop * (grid[lo] - xs[0])
+    return float(np.trapezoid(tq, grid))
+
+
+def dominant_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, t1: float) -> float:
+    """Frequency of the largest FFT peak of y over [t0, t1] (detrended, Hann, zero-padded)."""
+    sel = (t >= t0) & (t <= t1)
+    ts, ys = t[sel], y[sel]
+    if ts.size < 16:
+        return math.nan
+    dt = float(np.median(np.diff(ts)))
+    ys = ys - np.polyval(np.polyfit(ts, ys, 1), ts)
+    n = ts.size
+    nfft = 1 << int(math.ceil(math.log2(n * 8)))
+    spec = np.abs(np.fft.rfft(ys * np.hanning(n), nfft))
+    f = np.fft.rfftfreq(nfft, dt)
+    spec[f < 0.5] = 0.0  # ignore what is left of the trend
+    k = int(np.argmax(spec))
+    if 0 < k < spec.size - 1:  # parabolic interpolation of the peak bin
+        a, b, c = spec[k - 1], spec[k], spec[k + 1]
+        denom = a - 2 * b + c
+        shift = 0.5 * (a - c) / denom if denom != 0 else 0.0
+        return float((k + shift) * (f[1] - f[0]))
+    return float(f[k])

@@ -1,0 +1,360 @@
+"""Vehicle parameter set: small frozen records with units in their names.
+
+A parameter file (YAML, safe-loaded, or TOML) maps one-to-one onto these records.
+Loading is strict: an unknown key, a missing key, a wrong type, NaN, or a value
+outside its physical range is a :class:`ParameterError` naming the dotted key and
+the file, so nothing reaches the compiled kernel unchecked.
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import yaml
+
+REFERENCE_VEHICLE = "reference_vehicle.yaml"
+
+
+class ParameterError(ValueError):
+    """A parameter file or override is wrong; the message names key and file."""
+
+
+# --- field helpers: the check travels with the field --------------------------------
+def _positive(doc: str = "") -> Any:
+    return field(metadata={"check": "positive", "doc": doc})
+
+
+def _nonneg(doc: str = "") -> Any:
+    return field(metadata={"check": "nonneg", "doc": doc})
+
+
+def _unit(doc: str = "") -> Any:
+    return field(metadata={"check": "unit", "doc": doc})
+
+
+def _any(doc: str = "") -> Any:
+    return field(metadata={"check": "finite", "doc": doc})
+
+
+@dataclass(frozen=True)
+class EngineParams:
+    """Engine + flywheel (J1) and its management (idle and launch governors)."""
+
+    inertia_kg_m2: float = _positive("engine + flywheel, J1")
+    full_load_speed_rpm: tuple[float, ...] = _nonneg("breakpoints of the full-load curve")
+    full_load_torque_nm: tuple[float, ...] = _nonneg("full-load (wide-open throttle) torque")
+    friction_torque_nm: float = _nonneg("Coulomb part of engine friction")
+    friction_nm_per_rad_s: float = _nonneg("viscous part of engine friction")
+    idle_speed_rpm: float = _positive("idle governor set-point")
+    idle_gain_per_rad_s: float = _nonneg("idle governor proportional gain (throttle per rad/s)")
+    governor_gain_per_rad_s: float = _nonneg("speed governor proportional gain")
+    governor_integral_gain_per_rad: float = _nonneg("speed governor integral gain")
+    rev_limit_rpm: float = _positive("governor set-point when no launch speed is set")
+
+
+@dataclass(frozen=True)
+class ReleaseParams:
+    """Clutch release system: pedal position -> clamp load, with a rate limit."""
+
+    pedal_points: tuple[float, ...] = _unit("pedal travel, 0 = up, 1 = fully down")
+    clamp_fraction_points: tuple[float, ...] = _unit("fraction of max clamp load")
+    rate_limit_n_per_s: float = _positive("fastest clamp-load change the release system allows")
+
+
+@dataclass(frozen=True)
+class ClutchParams:
+    """Dry single-plate clutch: friction interface J1-J2 and the plate J2."""
+
+    plate_inertia_kg_m2: float = _positive("friction plate with damper hub, J2")
+    faces: int = _positive("number of friction faces")
+    facing_outer_radius_m: float = _positive("")
+    facing_inner_radius_m: float = _positive("")
+    effective_radius_m: float | None = _positive("overrides the uniform-pressure radius when set")
+    mu_static: float = _positive("static friction coefficient")
+    mu_kinetic: float = _positive("kinetic friction coefficient at zero slip")
+    mu_kinetic_gradient_s_per_m: float = _any("d(mu_k)/d(Vs), Vs = slip speed x radius")
+    max_clamp_load_n: float = _positive("diaphragm spring clamp load, fully engaged")
+    stick_window_rad_s: float = _positive("Karnopp zero-slip window")
+    release: ReleaseParams = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
+class DamperParams:
+    """Multi-stage clutch damper springs J2-J3, piecewise linear, ending on a stop."""
+
+    drive_stage_stiffness_nm_per_deg: tuple[float, ...] = _positive("per stage, drive side")
+    drive_stage_end_deg: tuple[float, ...] = _positive("angle at which each drive stage ends")
+    coast_stage_stiffness_nm_per_deg: tuple[float, ...] = _positive("per stage, coast side")
+    coast_stage_end_deg: tuple[float, ...] = _positive("angle (magnitude) each coast stage ends")
+    stop_stiffness_nm_per_rad: float = _positive("stiffness once on the stop pins")
+    linearise_stage: int = _nonneg("index of the drive stage used for the linear model")
+
+
+@dataclass(frozen=True)
+class GearboxParams:
+    """Gearbox from input shaft (J3) to output shaft (J6), first gear engaged."""
+
+    input_shaft_inertia_kg_m2: float = _positive("J3")
+    first_gear_ratio: float = _positive("i1")
+    reverse_gear_ratio: float = _positive("magnitude; reverse flips the sign")
+    mesh_stiffness_nm_per_rad: float = _positive("first-gear mesh, at the pinion")
+    mesh_half_backlash_deg: float = _nonneg("at the pinion")
+    driven_gear_inertia_kg_m2: float = _positive("J4")
+    synchro_inertia_kg_m2: float = _positive("J5")
+    synchro_stiffness_nm_per_rad: float = _positive("J4-J5 dog engagement")
+    synchro_half_backlash_deg: float = _nonneg("")
+    output_shaft_inertia_kg_m2: float = _positive("J6")
+    output_shaft_stiffness_nm_per_rad: float = _positive("J5-J6")
+
+
+@dataclass(frozen=True)
+class FinalDriveParams:
+    ratio: float = _positive("i_fd")
+    mesh_stiffness_nm_per_rad: float = _positive("at the pinion")
+    mesh_half_backlash_deg: float = _nonneg("at the pinion")
+    differential_inertia_kg_m2: float = _positive("J7, case + ring gear")
+
+
+@dataclass(frozen=True)
+class SideParams:
+    """One driven side, differential spline to tyre belt."""
+
+    spline_stiffness_nm_per_rad: float = _positive("J7-J8")
+    spline_half_backlash_deg: float = _nonneg("")
+    inboard_joint_inertia_kg_m2: float = _positive("J8")
+    halfshaft_stiffness_nm_per_rad: float = _positive("J8-J9")
+    hub_inertia_kg_m2: float = _positive("J9: hub, disc, rim")
+    tyre_stiffness_nm_per_rad: float = _positive("J9-J10 torsional (tangential)")
+    tyre_belt_inertia_kg_m2: float = _positive("belt part of J10")
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    mass_kg: float = _positive("")
+    tyre_radius_m: float = _positive("loaded rolling radius")
+    rolling_resistance_coeff: float = _nonneg("f")
+    drag_coeff: float = _nonneg("Cw")
+    frontal_area_m2: float = _nonneg("A")
+    air_density_kg_m3: float = _nonneg("rho")
+    headwind_m_s: float = _any("v0 in (v - v0)^2")
+    grade_deg: float = _any("road grade, positive uphill")
+    standstill_speed_m_s: float = _positive("speed below which rolling resistance fades linearly")
+
+
+@dataclass(frozen=True)
+class DampingParams:
+    """Modal damping ratios turned into element dampers (least squares)."""
+
+    driveline_ratio: float = _nonneg("zeta for metallic driveline modes")
+    tyre_ratio: float = _nonneg("zeta for tyre-dominated modes")
+    tyre_energy_fraction: float = _unit("modal strain-energy share in tyres that makes a mode tyre-dominated")
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """The whole parameter set."""
+
+    name: str = field(metadata={"check": "str"})
+    engine: EngineParams = None  # type: ignore[assignment]
+    clutch: ClutchParams = None  # type: ignore[assignment]
+    damper: DamperParams = None  # type: ignore[assignment]
+    gearbox: GearboxParams = None  # type: ignore[assignment]
+    final_drive: FinalDriveParams = None  # type: ignore[assignment]
+    left: SideParams = None  # type: ignore[assignment]
+    right: SideParams = None  # type: ignore[assignment]
+    vehicle: VehicleParams = None  # type: ignore[assignment]
+    damping: DampingParams = None  # type: ignore[assignment]
+    source: str = field(default="<memory>", compare=False, metadata={"internal": True})
+
+    # -- derived quantities -------------------------------------------------------
+    @property
+    def clutch_effective_radius_m(self) -> float:
+        c = self.clutch
+        if c.effective_radius_m is not None:
+            return c.effective_radius_m
+        ro, ri = c.facing_outer_radius_m, c.facing_inner_radius_m
+        return 2.0 / 3.0 * (ro**3 - ri**3) / (ro**2 - ri**2)  # uniform pressure
+
+    @property
+    def overall_first_ratio(self) -> float:
+        return self.gearbox.first_gear_ratio * self.final_drive.ratio
+
+    def replace(self, overrides: Mapping[str, Any]) -> "VehicleModel":
+        """A copy with dotted-key overrides applied and validated again."""
+        raw = to_dict(self)
+        for key, value in overrides.items():
+            _set_dotted(raw, key, value, self.source)
+        return from_dict(raw, source=self.source)
+
+
+# --- loading --------------------------------------------------------------------------
+def reference_vehicle_path() -> Path:
+    return Path(str(resources.files("sim_core") / "data" / REFERENCE_VEHICLE))
+
+
+def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> VehicleModel:
+    """Load and validate a parameter file (None = the built-in reference vehicle)."""
+    p = Path(path) if path is not None else reference_vehicle_path()
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ParameterError(f"{p}: cannot read parameter file ({exc.strerror})") from None
+    try:
+        if p.suffix.lower() == ".toml":
+            raw = tomllib.loads(text)
+        else:
+            raw = yaml.safe_load(text)
+    except (yaml.YAMLError, tomllib.TOMLDecodeError) as exc:
+        raise ParameterError(f"{p}: not valid {'TOML' if p.suffix == '.toml' else 'YAML'}: {exc}") from None
+    if not isinstance(raw, dict):
+        raise ParameterError(f"{p}: top level must be a mapping of sections")
+    for key, value in (overrides or {}).items():
+        _set_dotted(raw, key, value, str(p))
+    return from_dict(raw, source=str(p))
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """'clutch.mu_static=0.3' -> ('clutch.mu_static', 0.3); the value is parsed as YAML."""
+    if "=" not in text:
+        raise ParameterError(f"--set {text!r}: expected dotted.key=value")
+    key, value = text.split("=", 1)
+    try:
+        parsed = yaml.safe_load(value)
+    except yaml.YAMLError:
+        parsed = value
+    return key.strip(), parsed
+
+
+def _set_dotted(raw: dict, key: str, value: Any, source: str) -> None:
+    parts = key.split(".")
+    node = raw
+    for i, part in enumerate(parts[:-1]):
+        nxt = node.get(part) if isinstance(node, dict) else None
+        if not isinstance(nxt, dict):
+            raise ParameterError(f"{source}: override {key!r}: no section {'.'.join(parts[: i + 1])!r}")
+        node = nxt
+    if parts[-1] not in node:
+        raise ParameterError(f"{source}: override {key!r}: unknown key")
+    node[parts[-1]] = value
+
+
+def to_dict(obj: Any) -> dict:
+    out = {}
+    for f in dataclasses.fields(obj):
+        if f.metadata.get("internal"):
+            continue
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            out[f.name] = to_dict(v)
+        elif isinstance(v, tuple):
+            out[f.name] = list(v)
+        else:
+            out[f.name] = v
+    return copy.deepcopy(out)
+
+
+def from_dict(raw: Mapping[str, Any], source: str = "<memory>") -> VehicleModel:
+    model = _build(VehicleModel, raw, "", source)
+    _check_relations(model, source)
+    return dataclasses.replace(model, source=source)
+
+
+def _build(cls: type, raw: Any, prefix: str, source: str) -> Any:
+    where = prefix.rstrip(".") or "top level"
+    if not isinstance(raw, Mapping):
+        raise ParameterError(f"{source}: {where}: expected a mapping, got {type(raw).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    unknown = sorted(set(raw) - set(fields))
+    if unknown:
+        raise ParameterError(f"{source}: unknown key {prefix}{unknown[0]}")
+    values = {}
+    for name, f in fields.items():
+        key = prefix + name
+        if name not in raw:
+            raise ParameterError(f"{source}: missing key {key}")
+        hint = hints[name]
+        if dataclasses.is_dataclass(hint):
+            values[name] = _build(hint, raw[name], key + ".", source)
+        else:
+            values[name] = _convert(hint, raw[name], f.metadata.get("check", "finite"), key, source)
+    return cls(**values)
+
+
+def _convert(hint: Any, value: Any, check: str, key: str, source: str) -> Any:
+    if check == "str":
+        if not isinstance(value, str):
+            raise ParameterError(f"{source}: {key}: expected text, got {value!r}")
+        return value
+    optional = type(None) in typing.get_args(hint)
+    if value is None:
+        if optional:
+            return None
+        raise ParameterError(f"{source}: {key}: a value is required (got null)")
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        if not isinstance(value, Sequence) or isinstance(value, str) or len(value) == 0:
+            raise ParameterError(f"{source}: {key}: expected a non-empty list of numbers, got {value!r}")
+        return tuple(_number(v, check, f"{key}[{i}]", source) for i, v in enumerate(value))
+    is_int = hint is int or int in typing.get_args(hint) and float not in typing.get_args(hint)
+    number = _number(value, check, key, source)
+    if is_int:
+        if number != int(number):
+            raise ParameterError(f"{source}: {key}: expected a whole number, got {value!r}")
+        return int(number)
+    return number
+
+
+def _number(value: Any, check: str, key: str, source: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ParameterError(f"{source}: {key}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(f"{source}: {key}: must be finite, got {value!r}")
+    if check == "positive" and not v > 0:
+        raise ParameterError(f"{source}: {key}: must be > 0, got {value!r}")
+    if check == "nonneg" and v < 0:
+        raise ParameterError(f"{source}: {key}: must be >= 0, got {value!r}")
+    if check == "unit" and not 0.0 <= v <= 1.0:
+        raise ParameterError(f"{source}: {key}: must be within 0..1, got {value!r}")
+    return v
+
+
+def _check_relations(m: VehicleModel, source: str) -> None:
+    """Checks that involve more than one key."""
+
+    def fail(key: str, why: str) -> None:
+        raise ParameterError(f"{source}: {key}: {why}")
+
+    c = m.clutch
+    if c.mu_static < c.mu_kinetic:
+        fail("clutch.mu_static", f"must be >= clutch.mu_kinetic ({c.mu_static} < {c.mu_kinetic})")
+    if c.facing_inner_radius_m >= c.facing_outer_radius_m:
+        fail("clutch.facing_inner_radius_m", "must be smaller than clutch.facing_outer_radius_m")
+    r = c.release
+    if len(r.pedal_points) != len(r.clamp_fraction_points) or len(r.pedal_points) < 2:
+        fail("clutch.release.pedal_points", "needs >= 2 points and as many as clamp_fraction_points")
+    if any(b <= a for a, b in zip(r.pedal_points, r.pedal_points[1:])):
+        fail("clutch.release.pedal_points", "must be strictly increasing")
+    e = m.engine
+    if len(e.full_load_speed_rpm) != len(e.full_load_torque_nm) or len(e.full_load_speed_rpm) < 2:
+        fail("engine.full_load_speed_rpm", "needs >= 2 points and as many as full_load_torque_nm")
+    if any(b <= a for a, b in zip(e.full_load_speed_rpm, e.full_load_speed_rpm[1:])):
+        fail("engine.full_load_speed_rpm", "must be strictly increasing")
+    d = m.damper
+    for side in ("drive", "coast"):
+        k = getattr(d, f"{side}_stage_stiffness_nm_per_deg")
+        ends = getattr(d, f"{side}_stage_end_deg")
+        if len(k) != len(ends):
+            fail(f"damper.{side}_stage_end_deg", f"needs one end angle per stage ({len(ends)} vs {len(k)})")
+        if any(b <= a for a, b in zip(ends, ends[1:])):
+            fail(f"damper.{side}_stage_end_deg", "must be strictly increasing")
+    if d.linearise_stage >= len(d.drive_stage_stiffness_nm_per_deg):
+        fail("damper.linearise_stage", "is not a drive stage index")

@@ -1,0 +1,112 @@
+"""Turn a validated parameter set into the kernel's numeric :class:`~sim_core.kernel.Plant`."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import kernel as K
+from .linear import element_arrays, inertias, modes
+from .params import VehicleModel
+
+G_M_S2 = 9.80665
+RPM = 2.0 * math.pi / 60.0  # rad/s per r/min
+
+
+def damper_table(m: VehicleModel) -> tuple[np.ndarray, np.ndarray]:
+    """Breakpoints (deflection rad, torque N m) from coast end through 0 to drive end."""
+    d = m.damper
+    xs, ts = [0.0], [0.0]
+    for sign, ks, ends in ((1.0, d.drive_stage_stiffness_nm_per_deg, d.drive_stage_end_deg),
+                           (-1.0, d.coast_stage_stiffness_nm_per_deg, d.coast_stage_end_deg)):
+        x_prev, t_prev = 0.0, 0.0
+        for k_deg, end_deg in zip(ks, ends):
+            x = math.radians(end_deg)
+            t = t_prev + k_deg * 180.0 / math.pi * (x - x_prev)
+            if sign > 0:
+                xs.append(x)
+                ts.append(t)
+            else:
+                xs.insert(0, -x)
+                ts.insert(0, -t)
+            x_prev, t_prev = x, t
+    return np.array(xs), np.array(ts)
+
+
+def build_plant(
+    m: VehicleModel,
+    gear: str = "first",
+    governor_speed_rpm: float | None = None,
+    clamp_rate_n_per_s: float | None = None,
+) -> K.Plant:
+    """Numeric plant for one gear.
+
+    ``governor_speed_rpm`` is the engine-management speed set-point (a launch limiter,
+    e.g. 2400 r/min for the snap-start); None uses the rev limit. ``clamp_rate_n_per_s``
+    overrides the release system's rate limit (a scenario's clamp-load ramp).
+    """
+    ratio, k, lash = element_arrays(m, gear)
+    # element damping comes from the modal synthesis (first gear: the linearisation point)
+    c = modes(m, "first").element_damping_nm_s_per_rad
+    e, cl, v = m.engine, m.clutch, m.vehicle
+    dmp_x, dmp_t = damper_table(m)
+    fl_w = np.array(e.full_load_speed_rpm) * RPM
+    fl_t = np.array(e.full_load_torque_nm)
+    gov_w = (governor_speed_rpm if governor_speed_rpm is not None else e.rev_limit_rpm) * RPM
+    idle_w = e.idle_speed_rpm * RPM
+    fric_idle = e.friction_torque_nm + e.friction_nm_per_rad_s * idle_w
+    full_idle = float(np.interp(idle_w, fl_w, fl_t))
+    per_side_n = 0.5 * v.mass_kg * G_M_S2
+    alpha = math.radians(v.grade_deg)
+
+    sc = np.zeros(K.N_SC)
+    reff = m.clutch_effective_radius_m
+    sc[K.SC_FACES_R] = cl.faces * reff
+    sc[K.SC_MU_S] = cl.mu_static
+    sc[K.SC_MU_K] = cl.mu_kinetic
+    sc[K.SC_MU_GRAD] = cl.mu_kinetic_gradient_s_per_m
+    sc[K.SC_REFF] = reff
+    sc[K.SC_FMAX] = cl.max_clamp_load_n
+    sc[K.SC_WINDOW] = cl.stick_window_rad_s
+    sc[K.SC_RATE] = clamp_rate_n_per_s if clamp_rate_n_per_s is not None else cl.release.rate_limit_n_per_s
+    sc[K.SC_J1] = e.inertia_kg_m2
+    sc[K.SC_J2] = cl.plate_inertia_kg_m2
+    sc[K.SC_FRIC0] = e.friction_torque_nm
+    sc[K.SC_FRIC1] = e.friction_nm_per_rad_s
+    sc[K.SC_IDLE_W] = idle_w
+    sc[K.SC_IDLE_KP] = e.idle_gain_per_rad_s
+    sc[K.SC_IDLE_FF] = fric_idle / full_idle if full_idle > 0 else 0.0
+    sc[K.SC_GOV_W] = gov_w
+    sc[K.SC_GOV_KP] = e.governor_gain_per_rad_s
+    sc[K.SC_GOV_KI] = e.governor_integral_gain_per_rad
+    sc[K.SC_ROLL_N] = v.rolling_resistance_coeff * per_side_n * math.cos(alpha)
+    sc[K.SC_GRADE_N] = per_side_n * math.sin(alpha)
+    sc[K.SC_AERO_K] = 0.5 * 0.5 * v.air_density_kg_m3 * v.drag_coeff * v.frontal_area_m2  # half per side
+    sc[K.SC_V0] = v.headwind_m_s
+    sc[K.SC_R] = v.tyre_radius_m
+    sc[K.SC_VEPS] = v.standstill_speed_m_s
+    sc[K.SC_DMP_KSTOP] = m.damper.stop_stiffness_nm_per_rad
+
+    return K.Plant(
+        inv_j=1.0 / inertias(m),
+        er=ratio.astype(float),
+        ek=k.astype(float),
+        ec=np.asarray(c, dtype=float),
+        ebl=lash.astype(float),
+        dmp_x=dmp_x,
+        dmp_t=dmp_t,
+        fl_w=fl_w,
+        fl_t=fl_t,
+        rel_p=np.array(cl.release.pedal_points, dtype=float),
+        rel_f=np.array(cl.release.clamp_fraction_points, dtype=float),
+        sc=sc,
+    )
+
+
+def steady_throttle(m: VehicleModel, engine_speed_rpm: float) -> float:
+    """Throttle that balances engine friction at a speed, clutch open (governor preset)."""
+    e = m.engine
+    w = engine_speed_rpm * RPM
+    full = float(np.interp(w, np.array(e.full_load_speed_rpm) * RPM, e.full_load_torque_nm))
+    fric = e.friction_torque_nm + e.friction_nm_per_rad_s * w
+    return min(max(fric / full, 0.0), 1.0) if full > 0 else 0.0

@@ -1,0 +1,246 @@
+"""The stepping API: one :class:`Simulator` that batch runs, the ROS node, the CAN
+bridge and bag replay all drive.
+
+    sim = Simulator(load_params(), InitialCondition(engine_speed_rpm=800))
+    sim.set_inputs(clutch_pedal=1.0, throttle=0.2)
+    out = sim.advance(0.001)          # many 10 us RK4 steps in compiled code
+    out.driveshaft_torque_lh_nm
+
+Simulated time is kept as an integer step count; :meth:`advance` carries the
+fraction of a step that an interval leaves over into the next call, so a caller
+pacing by a clock never drifts from it.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernel as K
+from .history import History
+from .layout import N_DOF, N_ELEM, SHAFT_L, SHAFT_R, TYRE_ELEMENTS, GEARS
+from .linear import gear_ratio
+from .params import VehicleModel, load_params
+from .plant import RPM, build_plant, steady_throttle
+
+STEP_S = 1e-5  # the reference fixed step (10 us), as the study
+
+
+class SimulationDiverged(RuntimeError):
+    """The state became non-finite; the simulator refuses to go on until reset."""
+
+
+@dataclass(frozen=True)
+class InitialCondition:
+    """Where a run starts: engine speed, vehicle speed, gear; every spring relaxed,
+    every lash zone centred in its dead band."""
+
+    engine_speed_rpm: float = 800.0
+    vehicle_speed_m_s: float = 0.0  # negative = rolling backwards
+    gear: str = "first"
+    clutch_pedal: float = 1.0  # 1 = fully down (clutch open)
+    throttle: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.gear not in GEARS:
+            raise ValueError(f"initial.gear must be one of {GEARS}, got {self.gear!r}")
+        for name in ("engine_speed_rpm", "vehicle_speed_m_s", "clutch_pedal", "throttle"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"initial.{name} must be finite")
+        if self.engine_speed_rpm < 0:
+            raise ValueError("initial.engine_speed_rpm must be >= 0")
+        for name in ("clutch_pedal", "throttle"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"initial.{name} must be within 0..1")
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """Live output record at one instant (SI units; torques are spring + damper)."""
+
+    time_s: float
+    angle_rad: tuple[float, ...]  # per inertia, layout.INERTIAS order
+    speed_rad_s: tuple[float, ...]
+    net_torque_nm: tuple[float, ...]  # J * alpha per inertia
+    element_torque_nm: tuple[float, ...]  # layout.ELEMENTS order
+    driveshaft_torque_lh_nm: float
+    driveshaft_torque_rh_nm: float
+    tyre_force_lh_n: float  # longitudinal, tyre torque / radius
+    tyre_force_rh_n: float
+    wheel_speed_lh_rad_s: float
+    wheel_speed_rh_rad_s: float
+    engine_speed_rpm: float
+    engine_torque_nm: float
+    throttle_effective: float  # after idle / speed governors
+    clutch_torque_nm: float
+    clutch_slip_rad_s: float
+    clutch_stuck: bool
+    clamp_load_n: float
+    diverged: bool
+
+
+class Simulator:
+    """A driveline simulation that advances in chunks of fixed 10 us RK4 steps."""
+
+    def __init__(
+        self,
+        params: VehicleModel | None = None,
+        initial: InitialCondition = InitialCondition(),
+        *,
+        governor_speed_rpm: float | None = None,
+        clamp_rate_n_per_s: float | None = None,
+        step_s: float = STEP_S,
+        record_interval_s: float | None = None,
+    ) -> None:
+        self.params = params if params is not None else load_params()
+        self.initial = initial
+        self.step_s = float(step_s)
+        if not (self.step_s > 0 and math.isfinite(self.step_s)):
+            raise ValueError("step_s must be > 0")
+        self.governor_speed_rpm = governor_speed_rpm
+        self.plant = build_plant(self.params, initial.gear, governor_speed_rpm, clamp_rate_n_per_s)
+        self._p = K.pack(self.plant)
+        if record_interval_s is None:
+            self._rec_every = 0
+        else:
+            self._rec_every = max(1, int(round(record_interval_s / self.step_s)))
+        self.reset()
+
+    # -- state -----------------------------------------------------------------------
+    def reset(self) -> None:
+        m, ic = self.params, self.initial
+        x = np.zeros(K.N_X)
+        w_wheel = ic.vehicle_speed_m_s / m.vehicle.tyre_radius_m
+        ratio = gear_ratio(m, ic.gear)
+        w_diff = w_wheel
+        w_out = w_diff * m.final_drive.ratio
+        w_in = w_out * ratio
+        speeds = [ic.engine_speed_rpm * RPM, w_in, w_in, w_out, w_out, w_out, w_diff] + [w_wheel] * 6
+        x[K.X_W:K.X_W + N_DOF] = speeds
+        target = self.governor_speed_rpm
+        # preset the governor integral so a held engine speed starts in equilibrium
+        x[K.X_GOV] = steady_throttle(m, target if target is not None else ic.engine_speed_rpm)
+        self._x = x
+        self._z = np.zeros(K.N_Z)
+        self._z[K.Z_LOCK_T] = -1.0
+        self._z[K.Z_CLAMP] = m.clutch.max_clamp_load_n * float(
+            np.interp(ic.clutch_pedal, self.plant.rel_p, self.plant.rel_f))
+        self._u = np.array([ic.clutch_pedal, ic.throttle], dtype=float)
+        self._step = 0
+        self._target_s = 0.0
+        self._peaks = np.zeros((K.N_PEAK_ROWS, 4))
+        self._peaks[:, 0] = -np.inf
+        self._peaks[:, 2] = np.inf
+        self._chunks: list[np.ndarray] = []
+        self._out = np.zeros((1, K.N_CH))
+        self._run(0)  # fills the output row for t = 0
+
+    @property
+    def time_s(self) -> float:
+        return self._step * self.step_s
+
+    @property
+    def steps(self) -> int:
+        return self._step
+
+    @property
+    def state(self) -> np.ndarray:
+        """A copy of the continuous state vector (see kernel.py for its layout)."""
+        return self._x.copy()
+
+    @property
+    def diverged(self) -> bool:
+        return bool(self._z[K.Z_DIVERGED])
+
+    @property
+    def inputs(self) -> tuple[float, float]:
+        return float(self._u[K.U_PEDAL]), float(self._u[K.U_THROTTLE])
+
+    # -- inputs ----------------------------------------------------------------------
+    def set_inputs(self, clutch_pedal: float | None = None, throttle: float | None = None) -> None:
+        """Set inputs held from now on; values must be finite and within 0..1."""
+        for name, v in (("clutch_pedal", clutch_pedal), ("throttle", throttle)):
+            if v is not None and not (math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ValueError(f"{name} must be a finite number within 0..1, got {v!r}")
+        if clutch_pedal is not None:
+            self._u[K.U_PEDAL] = float(clutch_pedal)
+        if throttle is not None:
+            self._u[K.U_THROTTLE] = float(throttle)
+
+    # -- stepping ----------------------------------------------------------------------
+    def advance(self, dt_s: float) -> Outputs:
+        """Advance by an interval; leftover fractions of a step carry to the next call."""
+        if not (math.isfinite(dt_s) and dt_s >= 0):
+            raise ValueError(f"dt_s must be finite and >= 0, got {dt_s!r}")
+        self._target_s += dt_s
+        return self.advance_to(self._target_s)
+
+    def advance_to(self, t_s: float) -> Outputs:
+        """Advance to simulated time ``t_s`` (to the step at or just before it)."""
+        self._target_s = max(self._target_s, t_s)
+        n = int(math.floor(t_s / self.step_s + 1e-9)) - self._step
+        self._run(max(n, 0))
+        return self.output()
+
+    def advance_steps(self, n: int) -> Outputs:
+        self._run(int(n))
+        self._target_s = max(self._target_s, self.time_s)
+        return self.output()
+
+    def _run(self, n: int) -> None:
+        if self.diverged:
+            raise SimulationDiverged(f"state became non-finite at t = {self.time_s:.6f} s; reset() first")
+        rec_rows = (n // self._rec_every + 2) if self._rec_every else 1
+        rec = np.empty((rec_rows, K.N_CH))
+        self._z[K.Z_NREC] = 0
+        done = K.advance(self._x, self._z, self._u, n, self._step, self.step_s, self._p, rec,
+                         self._rec_every, self._peaks, self._out)
+        if self._rec_every and self._z[K.Z_NREC] > 0:
+            self._chunks.append(rec[: int(self._z[K.Z_NREC])].copy())
+        self._step += done
+        if self.diverged:
+            raise SimulationDiverged(f"state became non-finite at t = {self.time_s:.6f} s")
+
+    # -- outputs -------------------------------------------------------------------------
+    def output(self) -> Outputs:
+        r = self._out[0]
+        R = self.params.vehicle.tyre_radius_m
+        et = r[K.CH_ET:K.CH_ET + N_ELEM]
+        w = r[K.CH_W:K.CH_W + N_DOF]
+        return Outputs(
+            time_s=float(r[K.CH_T]),
+            angle_rad=tuple(r[K.CH_PHI:K.CH_PHI + N_DOF].tolist()),
+            speed_rad_s=tuple(w.tolist()),
+            net_torque_nm=tuple(r[K.CH_NET:K.CH_NET + N_DOF].tolist()),
+            element_torque_nm=tuple(et.tolist()),
+            driveshaft_torque_lh_nm=float(et[SHAFT_L]),
+            driveshaft_torque_rh_nm=float(et[SHAFT_R]),
+            tyre_force_lh_n=float(et[TYRE_ELEMENTS[0]] / R),
+            tyre_force_rh_n=float(et[TYRE_ELEMENTS[1]] / R),
+            wheel_speed_lh_rad_s=float(w[-2]),
+            wheel_speed_rh_rad_s=float(w[-1]),
+            engine_speed_rpm=float(w[0] / RPM),
+            engine_torque_nm=float(r[K.CH_TE]),
+            throttle_effective=float(r[K.CH_THR]),
+            clutch_torque_nm=float(r[K.CH_CLUTCH]),
+            clutch_slip_rad_s=float(r[K.CH_SLIP]),
+            clutch_stuck=bool(r[K.CH_STUCK] > 0.5),
+            clamp_load_n=float(r[K.CH_CLAMP]),
+            diverged=self.diverged,
+        )
+
+    def history(self) -> History:
+        """Everything recorded so far (needs ``record_interval_s``)."""
+        if not self._rec_every:
+            raise RuntimeError("this Simulator was built without record_interval_s")
+        data = np.concatenate(self._chunks) if self._chunks else np.empty((0, K.N_CH))
+        return History(
+            data=data,
+            peaks=self._peaks.copy(),
+            lockup_time_s=float(self._z[K.Z_LOCK_T]) if self._z[K.Z_STUCK] > 0.5 else None,
+            breakaways=int(self._z[K.Z_BREAKAWAY]),
+            step_s=self.step_s,
+            params=self.params,
+            gear=self.initial.gear,
+        )
