@@ -93,6 +93,14 @@ class History:
         start = self.peak(element).time_s if after_s is None else after_s
         return dominant_frequency_hz(self.t, self.torque(element), start, start + window_s)
 
+    def ringing_frequency_hz(self, element: str) -> float:
+        """Frequency of the ringing that follows the peak, read as an engineer reads a
+        trace: successive maxima of the torque (low-passed at 20 Hz to drop mesh and
+        lash ripple) while the clutch still slips, i.e. in the free system from J2."""
+        pk = self.peak(element)
+        end = self.lockup_time_s if self.lockup_time_s and self.lockup_time_s > pk.time_s else pk.time_s + 1.0
+        return ringing_frequency_hz(self.t, self.torque(element), pk.time_s, end, np.sign(pk.torque_nm) or 1.0)
+
     def energy_balance(self) -> dict[str, float]:
         """Engine work against kinetic + elastic energy + losses (J), at the end."""
         x_end = self.data[-1]
@@ -136,7 +144,13 @@ class History:
             "engine_speed_final_rpm": float(self.speed("J1")[-1] * 60 / (2 * math.pi)),
             "clutch_lockup_time_s": self.lockup_time_s,
             "clutch_breakaways_after_lockup": self.breakaways,
+            # ringing after the peak (slip phase); the FFT over 1.5 s after the peak is
+            # dominated by the locked-clutch shuffle mode once the engine joins
             "dominant_frequency_hz": {
+                "driveshaft_lh": self.ringing_frequency_hz("driveshaft_lh"),
+                "driveshaft_rh": self.ringing_frequency_hz("driveshaft_rh"),
+            },
+            "fft_dominant_frequency_hz": {
                 "driveshaft_lh": self.dominant_frequency_hz("driveshaft_lh"),
                 "driveshaft_rh": self.dominant_frequency_hz("driveshaft_rh"),
             },
@@ -193,3 +207,25 @@ def dominant_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, t1: float) ->
         shift = 0.5 * (a - c) / denom if denom != 0 else 0.0
         return float((k + shift) * (f[1] - f[0]))
     return float(f[k])
+
+
+def ringing_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, t1: float, sign: float = 1.0,
+                         cutoff_hz: float = 20.0, max_cycles: int = 3) -> float:
+    """Mean frequency of the oscillation after t0 from its maxima (t0 itself a maximum)."""
+    from scipy.signal import butter, filtfilt
+
+    if t.size < 32:
+        return math.nan
+    dt = float(np.median(np.diff(t)))
+    b, a = butter(2, min(cutoff_hz * 2 * dt, 0.99))
+    yf = filtfilt(b, a, sign * y)
+    sel = np.flatnonzero((t >= t0) & (t <= t1))
+    if sel.size < 5:
+        return math.nan
+    ys = yf[sel]
+    ts = t[sel]
+    peaks = np.flatnonzero((ys[1:-1] > ys[:-2]) & (ys[1:-1] >= ys[2:])) + 1
+    if peaks.size < 2:
+        return math.nan
+    peaks = peaks[: max_cycles + 1]
+    return float((peaks.size - 1) / (ts[peaks[-1]] - ts[peaks[0]]))

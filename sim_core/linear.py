@@ -123,7 +123,7 @@ def modes(m: VehicleModel, gear: str = "first") -> Modes:
     zeta = np.where(tyre_frac >= dp.tyre_energy_fraction, dp.tyre_ratio, dp.driveline_ratio)
     zeta[0] = 0.0  # rigid-body mode carries no damping
     C_modal = M @ phi @ np.diag(2.0 * zeta * w) @ phi.T @ M
-    c, C_fit, err = fit_element_damping(G, C_modal)
+    c, C_fit, err = fit_element_damping(G, C_modal, phi, w)
     return Modes(
         dof_names=tuple(INERTIAS[i] for i in idx),
         natural_frequencies_hz=w / (2 * math.pi),
@@ -139,12 +139,34 @@ def modes(m: VehicleModel, gear: str = "first") -> Modes:
     )
 
 
-def fit_element_damping(G: np.ndarray, C_target: np.ndarray):
-    """One non-negative damper per element so that sum c_e g g^T ~ C_target (LSQ)."""
-    n = G.shape[1]
-    iu = np.triu_indices(n)
-    A = np.stack([np.outer(g, g)[iu] for g in G], axis=1)
-    c, _ = scipy.optimize.nnls(A, C_target[iu])
+def fit_element_damping(G: np.ndarray, C_target: np.ndarray, phi: np.ndarray, w: np.ndarray):
+    """One non-negative damper per element so that sum_e c_e g_e g_e^T ~ C_target.
+
+    Least squares on the damping matrix's own structure (one coefficient per element),
+    with the residual taken in modal coordinates, entry (i, j) scaled by
+    w_1 / (2 w_i w_j) (w_1 = lowest flexible mode). Why: in plain physical coordinates
+    the entries of the stiff kHz mesh modes are orders of magnitude larger, and the fit
+    leaves the 1-6 Hz modes that carry the snap-start almost undamped. Viscous element
+    dampers cannot give one damping ratio from 1 Hz to kHz, so the weighting favours the
+    low modes (their ratios land near the targets) and lets the kHz modes, irrelevant to
+    the peaks, come out over-damped. ``achieved_damping_ratios`` reports what results.
+    """
+    flex = np.flatnonzero(w > 1e-6 * max(float(w.max()), 1.0))
+    pf = phi[:, flex]
+    wf = w[flex]
+    scale = wf[0] / (2.0 * np.outer(wf, wf))
+    iu = np.triu_indices(flex.size)
+    target = (pf.T @ C_target @ pf * scale)[iu]
+    A = np.stack([((pf.T @ np.outer(g, g) @ pf) * scale)[iu] for g in G], axis=1)
+    c, _ = scipy.optimize.nnls(A, target)
     C_fit = G.T @ np.diag(c) @ G
-    err = float(np.linalg.norm(C_fit - C_target) / np.linalg.norm(C_target))
+    err = float(np.linalg.norm(A @ c - target) / np.linalg.norm(target))
     return c, C_fit, err
+
+
+def achieved_damping_ratios(md: "Modes") -> np.ndarray:
+    """Modal damping ratios the fitted element dampers really give (diagonal part)."""
+    w = 2 * math.pi * md.natural_frequencies_hz
+    d = np.einsum("ij,ik,kj->j", md.mode_shapes, md.fitted_damping_matrix, md.mode_shapes)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(w > 0, d / (2 * w), 0.0)

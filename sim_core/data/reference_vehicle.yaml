@@ -8,7 +8,7 @@ name: reference C-segment FWD, 6-speed manual
 engine:
   inertia_kg_m2: 0.20            # 1.6 l four + dual-mass-free flywheel: mid of the 0.15-0.25 typical range
   full_load_speed_rpm: [0, 600, 1000, 1500, 2000, 2400, 3000, 4000, 5000, 6000, 6500]
-  full_load_torque_nm: [0, 95, 125, 145, 155, 160, 162, 160, 150, 135, 120]  # 1.6 Ti-VCT-like: ~150-160 N m mid-range
+  full_load_torque_nm: [0, 101, 132, 154, 164, 170, 172, 170, 159, 143, 127]  # CAL: 170 N m at 2400 r/min, top of the 150-170 guidance (1.0 EcoBoost: 170 flat)
   friction_torque_nm: 8.0        # motoring friction ~8-12 N m for a 1.6 l at low speed
   friction_nm_per_rad_s: 0.02    # rises to ~15 N m at 3000 r/min (pumping + rubbing)
   idle_speed_rpm: 800            # typical warm idle
@@ -26,12 +26,12 @@ clutch:
   mu_static: 0.32                # static above kinetic by ~0.05 (organic facings)
   mu_kinetic: 0.27               # the study's nominal
   mu_kinetic_gradient_s_per_m: 0.0  # constant mu_k nominal; studies use +-0.005 s/m
-  max_clamp_load_n: 5200         # CAL: 4.5-6 kN diaphragm spring; set so the peak driveshaft torques match
+  max_clamp_load_n: 3996         # CAL: sets the peak driveshaft torques (docs/calibration.md); static capacity 248 N m = 1.46 x engine max
   stick_window_rad_s: 0.01       # Karnopp window of the study
   release:
     pedal_points: [0.0, 0.15, 0.35, 0.55, 0.70, 1.0]          # 0 = pedal up
     clamp_fraction_points: [1.0, 1.0, 0.75, 0.20, 0.0, 0.0]  # bite point near 0.6 of travel, free play at both ends
-    rate_limit_n_per_s: 52000    # hydraulic release lets the load rise at most ~0.1 s for full engagement
+    rate_limit_n_per_s: 39960    # foot off the pedal: 0 -> full clamp load in 0.1 s (the study's nominal ramp)
 
 damper:
   drive_stage_stiffness_nm_per_deg: [0.3, 20.0]  # idle rattle stage, then the main drive stage
@@ -42,7 +42,7 @@ damper:
   linearise_stage: 1                             # drive stage for the linear model
 
 gearbox:
-  input_shaft_inertia_kg_m2: 0.030  # CAL: input shaft + first pinion + every constant-mesh idler reflected to the input
+  input_shaft_inertia_kg_m2: 0.0345  # CAL: sets the 3rd mode to 5.24 Hz; input shaft + first pinion + every constant-mesh idler reflected to the input
   first_gear_ratio: 3.58            # Ford/Getrag-Ford 6-speed manual (spec)
   reverse_gear_ratio: 3.62          # typical reverse of the same family
   mesh_stiffness_nm_per_rad: 150000 # ~4e8 N/m tooth-pair stiffness on a ~19 mm pinion base radius
@@ -64,7 +64,7 @@ left:
   spline_stiffness_nm_per_rad: 200000   # side-gear spline, short
   spline_half_backlash_deg: 0.15        # ~0.3 deg total spline lash each side
   inboard_joint_inertia_kg_m2: 0.003    # tripod joint housing
-  halfshaft_stiffness_nm_per_rad: 9000  # CAL: short solid LH shaft (~25 mm, 0.45 m) with joints; the stiffer side
+  halfshaft_stiffness_nm_per_rad: 9000  # short solid LH shaft (~25 mm, 0.45 m) with joints: the stiffer side
   hub_inertia_kg_m2: 0.60               # hub, 280 mm disc, 16" rim
   tyre_stiffness_nm_per_rad: 15000      # CAL: soft end of 15-40 kN m/rad (tangential stiffness x R^2)
   tyre_belt_inertia_kg_m2: 0.50         # 205/55 R16 belt and tread
@@ -73,7 +73,7 @@ right:
   spline_stiffness_nm_per_rad: 200000
   spline_half_backlash_deg: 0.15
   inboard_joint_inertia_kg_m2: 0.003
-  halfshaft_stiffness_nm_per_rad: 6000  # CAL: longer RH shaft (intermediate shaft geometry)
+  halfshaft_stiffness_nm_per_rad: 7718  # CAL: longer RH shaft (intermediate-shaft layout); sets the RH peak
   hub_inertia_kg_m2: 0.60
   tyre_stiffness_nm_per_rad: 15000
   tyre_belt_inertia_kg_m2: 0.50
@@ -92,4 +92,4 @@ vehicle:
 damping:
   driveline_ratio: 0.03         # metallic driveline modes (study)
   tyre_ratio: 0.125             # tyre-dominated modes (study)
-  tyre_energy_fraction: 0.5     # a mode is tyre-dominated when most of its strain energy is in the tyres
+  tyre_energy_fraction: 0.3     # CAL: a mode is tyre-dominated when the tyres hold >= 30 % of its strain energy (the shuffle modes: 31-34 %)

@@ -1,0 +1,207 @@
+"""The study's parametric families, each one scenario family run against the nominal.
+
+A study is data: a list of variants, each a label, the swept value, parameter
+overrides and scenario changes. Variants run in parallel worker processes.
+"""
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .params import VehicleModel
+
+
+@dataclass(frozen=True)
+class Variant:
+    label: str
+    value: float
+    overrides: dict[str, Any] = field(default_factory=dict)  # dotted parameter keys
+    scenario: dict[str, Any] = field(default_factory=dict)  # Scenario field changes
+    nominal: bool = False
+
+
+@dataclass(frozen=True)
+class Study:
+    name: str
+    title: str
+    quantity: str  # what is swept, with unit
+    variants: tuple[Variant, ...]
+
+
+def _studies(m: VehicleModel) -> dict[str, Study]:
+    c = m.clutch
+    r_nom = m.clutch_effective_radius_m
+    return {
+        "friction-gradient": Study("friction-gradient", "mu_k gradient with slip speed", "d(mu_k)/dVs [s/m]", (
+            Variant("constant", 0.0, {"clutch.mu_kinetic_gradient_s_per_m": 0.0}, nominal=True),
+            Variant("positive", 0.005, {"clutch.mu_kinetic_gradient_s_per_m": 0.005}),
+            Variant("negative", -0.005, {"clutch.mu_kinetic_gradient_s_per_m": -0.005}),
+        )),
+        "radius": Study("radius", "clutch effective radius", "effective radius [m]", (
+            Variant("0.09 m", 0.09, {"clutch.effective_radius_m": 0.09}),
+            Variant(f"nominal {r_nom:.4f} m", r_nom, {}, nominal=True),
+            Variant("0.10 m", 0.10, {"clutch.effective_radius_m": 0.10}),
+        )),
+        "ramp": Study("ramp", "clamp-load ramp duration", "ramp [s]", (
+            Variant("0.05 s", 0.05, scenario={"clamp_ramp_s": 0.05}),
+            Variant("0.1 s (nominal)", 0.1, scenario={"clamp_ramp_s": 0.1}, nominal=True),
+            Variant("0.2 s", 0.2, scenario={"clamp_ramp_s": 0.2}),
+        )),
+        "mu-kinetic": Study("mu-kinetic", "kinetic friction coefficient", "mu_k [-]", (
+            Variant("0.25", 0.25, {"clutch.mu_kinetic": 0.25}),
+            Variant("0.27 (nominal)", c.mu_kinetic, {}, nominal=True),
+            Variant("0.30", 0.30, {"clutch.mu_kinetic": 0.30}),
+        )),
+        "mu-static": Study("mu-static", "static friction coefficient", "mu_s [-]", (
+            Variant(f"{c.mu_static - 0.03:.2f}", c.mu_static - 0.03, {"clutch.mu_static": round(c.mu_static - 0.03, 4)}),
+            Variant(f"{c.mu_static:.2f} (nominal)", c.mu_static, {}, nominal=True),
+            Variant(f"{c.mu_static + 0.03:.2f}", c.mu_static + 0.03, {"clutch.mu_static": round(c.mu_static + 0.03, 4)}),
+        )),
+    }
+
+
+STUDIES = ("friction-gradient", "radius", "ramp", "mu-kinetic", "mu-static")
+
+
+def get_study(name: str, m: VehicleModel) -> Study:
+    table = _studies(m)
+    if name not in table:
+        raise KeyError(f"no study {name!r}; have: {', '.join(STUDIES)}")
+    return table[name]
+
+
+@dataclass(frozen=True)
+class VariantResult:
+    variant: Variant
+    peak_nm: tuple[float, float]  # LH, RH (signed, largest magnitude)
+    peak_time_s: tuple[float, float]
+    lockup_time_s: float | None
+    t: np.ndarray  # 1 ms samples for the overlay plot
+    lh_nm: np.ndarray
+    rh_nm: np.ndarray
+
+
+@dataclass(frozen=True)
+class StudyResult:
+    study: Study
+    results: tuple[VariantResult, ...]
+
+    @property
+    def nominal(self) -> VariantResult:
+        return next(r for r in self.results if r.variant.nominal)
+
+    def as_dict(self) -> dict:
+        nom = self.nominal
+        rows = []
+        for r in self.results:
+            rows.append({
+                "label": r.variant.label,
+                "value": r.variant.value,
+                "nominal": r.variant.nominal,
+                "peak_torque_nm": {"lh": r.peak_nm[0], "rh": r.peak_nm[1]},
+                "delta_nm": {"lh": r.peak_nm[0] - nom.peak_nm[0], "rh": r.peak_nm[1] - nom.peak_nm[1]},
+                "peak_time_s": {"lh": r.peak_time_s[0], "rh": r.peak_time_s[1]},
+                "clutch_lockup_time_s": r.lockup_time_s,
+            })
+        return {"study": self.study.name, "title": self.study.title, "quantity": self.study.quantity, "rows": rows}
+
+
+def _run_variant(args: tuple[VehicleModel, Variant, str]) -> VariantResult:
+    from .batch import simulate
+    from .scenario import load_scenario
+
+    params, variant, scenario_name = args
+    p = params.replace(variant.overrides) if variant.overrides else params
+    sc = load_scenario(scenario_name).replace(record_interval_s=1e-3, **variant.scenario)
+    h = simulate(sc, p)
+    lh, rh = h.peak("driveshaft_lh"), h.peak("driveshaft_rh")
+    return VariantResult(variant, (lh.torque_nm, rh.torque_nm), (lh.time_s, rh.time_s), h.lockup_time_s,
+                         h.t.copy(), h.torque("driveshaft_lh").copy(), h.torque("driveshaft_rh").copy())
+
+
+def run_study(name: str, params: VehicleModel, *, jobs: int | None = None, progress: bool = True,
+              scenario: str = "snap_start") -> StudyResult:
+    study = get_study(name, params)
+    work = [(params, v, scenario) for v in study.variants]
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(work)))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(work), desc=f"study {name}", unit="run", leave=False)
+    results: list[VariantResult | None] = [None] * len(work)
+    if jobs == 1:
+        for i, w in enumerate(work):
+            results[i] = _run_variant(w)
+            if bar:
+                bar.update()
+    else:
+        # spawn: workers start clean (no forked BLAS/numba threads) and load the numba cache
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(_run_variant, w): i for i, w in enumerate(work)}
+            from concurrent.futures import as_completed
+
+            for fut in as_completed(futures):
+                results[futures[fut]] = fut.result()
+                if bar:
+                    bar.update()
+    if bar:
+        bar.close()
+    return StudyResult(study, tuple(r for r in results if r is not None))
+
+
+def table_text(res: StudyResult) -> str:
+    d = res.as_dict()
+    head = (f"{'variant':<22} {'LH peak [N m]':>14} {'dLH':>8} {'t LH [s]':>9} "
+            f"{'RH peak [N m]':>14} {'dRH':>8} {'t RH [s]':>9} {'lock-up [s]':>11}")
+    rows = [f"study {res.study.name}: {res.study.title} ({res.study.quantity})", head, "-" * len(head)]
+    for r in d["rows"]:
+        lock = r["clutch_lockup_time_s"]
+        rows.append(f"{r['label']:<22} {r['peak_torque_nm']['lh']:>14.1f} {r['delta_nm']['lh']:>+8.1f} "
+                    f"{r['peak_time_s']['lh']:>9.4f} {r['peak_torque_nm']['rh']:>14.1f} {r['delta_nm']['rh']:>+8.1f} "
+                    f"{r['peak_time_s']['rh']:>9.4f} {('%.3f' % lock) if lock is not None else 'never':>11}")
+    return "\n".join(rows)
+
+
+def write_outputs(res: StudyResult, out: Path) -> list[Path]:
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    files = []
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for r in res.results:
+        ls = "-" if r.variant.nominal else "--"
+        ax[0].plot(r.t, r.lh_nm, ls, label=r.variant.label)
+        ax[1].plot(r.t, r.rh_nm, ls, label=r.variant.label)
+    ax[0].set_ylabel("LH driveshaft [N m]")
+    ax[1].set_ylabel("RH driveshaft [N m]")
+    ax[1].set_xlabel("time [s]")
+    ax[1].set_xlim(0, 1.5)
+    ax[0].set_title(f"Study: {res.study.title}")
+    ax[0].legend(loc="best")
+    fig.tight_layout()
+    png = out / f"study_{res.study.name}.png"
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    files.append(png)
+    table = out / f"study_{res.study.name}.csv"
+    with table.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["label", "value", "lh_peak_nm", "lh_delta_nm", "lh_peak_time_s", "rh_peak_nm",
+                    "rh_delta_nm", "rh_peak_time_s", "clutch_lockup_time_s"])
+        for r in res.as_dict()["rows"]:
+            w.writerow([r["label"], r["value"], r["peak_torque_nm"]["lh"], r["delta_nm"]["lh"], r["peak_time_s"]["lh"],
+                        r["peak_torque_nm"]["rh"], r["delta_nm"]["rh"], r["peak_time_s"]["rh"], r["clutch_lockup_time_s"]])
+    files.append(table)
+    return files
