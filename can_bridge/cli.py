@@ -1,0 +1,109 @@
+"""``driveline can-sim``: the simulator on a CAN bus, without ROS.
+
+    driveline can-sim --interface socketcan --channel vcan0
+    driveline can-sim --interface remote --channel ws://127.0.0.1:54701/
+
+Pedal frames in, engine / clutch / wheel-force-transducer frames out (see
+can_bridge/driveline.dbc); a status line every --status-interval seconds on stderr;
+SIGINT / SIGTERM stop it cleanly (bus closed, summary printed).
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+from .bridge import INTERFACES
+
+
+def add_bus_options(p: argparse.ArgumentParser, *, default_interface: str | None = "remote",
+                    default_channel: str | None = "ws://127.0.0.1:54701/") -> None:
+    p.add_argument("--interface", default=default_interface, choices=INTERFACES,
+                   help="python-can interface: socketcan (vcan0 / can0), remote (python-can-remote server, "
+                        "channel ws://127.0.0.1:PORT/), virtual (this process only) (default: %(default)s)")
+    p.add_argument("--channel", default=default_channel,
+                   help="vcan0 | ws://127.0.0.1:PORT/ | virtual channel name (default: %(default)s)")
+    p.add_argument("--dbc", default=None, help="DBC file (default: the packaged can_bridge/driveline.dbc)")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from sim_core.cli import add_params_options
+
+    p = sub.add_parser("can-sim", help="run the simulator in real time on a CAN bus (pedals in, WFT frames out)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_bus_options(p)
+    add_params_options(p)
+    p.add_argument("--input-timeout", type=float, default=0.1, metavar="S",
+                   help="pedal frames older than this make the input stale (default: %(default)s)")
+    p.add_argument("--launch-speed", type=float, default=2400.0, metavar="RPM",
+                   help="launch limiter set-point like the node's launch_speed_rpm; 0 = off (default: %(default)s)")
+    p.add_argument("--tick", type=float, default=0.001, metavar="S", help="loop period (default: %(default)s)")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this long (default: run until SIGINT)")
+    p.add_argument("--status-interval", type=float, default=1.0, metavar="S",
+                   help="status line period on stderr; 0 = none (default: %(default)s)")
+    p.add_argument("--summary", metavar="FILE", help="write a JSON summary at exit (counters, applied inputs, start time)")
+    p.add_argument("--json", action="store_true", help="print the exit summary as JSON on stdout")
+    p.set_defaults(func=cmd_can_sim)
+
+
+def cmd_can_sim(args: argparse.Namespace) -> int:
+    from sim_core.cli import CommandError, params_from_args, print_json
+
+    from .bridge import CanBridge
+    from .runner import RealTimeSim
+
+    if not (args.input_timeout > 0):
+        raise CommandError("--input-timeout must be > 0")
+    if args.duration is not None and not args.duration > 0:
+        raise CommandError("--duration must be > 0")
+    if not args.channel:
+        raise CommandError("--channel is required")
+    params = params_from_args(args)
+    try:
+        bridge = CanBridge(args.interface, args.channel, dbc=args.dbc, input_timeout_s=args.input_timeout, params=params)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    try:
+        rt = RealTimeSim(bridge, params, launch_speed_rpm=args.launch_speed, tick_s=args.tick,
+                         status_interval_s=args.status_interval or 0.0)
+        st = bridge.status()
+        print(f"can-sim: {args.interface} {args.channel}: bus {st['bus_state']}"
+              f"{'' if st['bus_state'] == 'up' else ' (' + str(st['last_bus_error']) + '; retrying)'}; "
+              f"DBC {bridge.db.path}; launch limiter {args.launch_speed:g} r/min; Ctrl-C to stop",
+              file=sys.stderr, flush=True)
+
+        def on_signal(signum, frame):  # noqa: ARG001
+            rt.stop()
+
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            rt.run(args.duration)
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+        summary = rt.summary()
+        if args.summary:
+            rt.write_summary(args.summary)
+        if args.json:
+            summary = dict(summary)
+            summary.pop("applied_inputs", None)
+            print_json(summary)
+        else:
+            b = summary["bridge"]
+            print(f"can-sim: stopped after {summary['sim_time_s']:.1f} s simulated, {summary['ticks']} ticks, "
+                  f"{summary['overruns']} overruns; rx {b['rx_frames']} accepted {b['accepted']} "
+                  f"rejected {b['rejected_total']} {b['rejected']}; tx {b['tx_frames']}", file=sys.stderr)
+    finally:
+        bridge.close()
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m can_bridge.cli ...`` == ``driveline can-sim ...``."""
+    from sim_core.cli import main as driveline_main
+
+    return driveline_main(["can-sim", *(argv if argv is not None else sys.argv[1:])])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
