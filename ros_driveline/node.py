@@ -1,0 +1,609 @@
+"""``driveline_node``: sim_core live as a ROS 2 node (rclpy).
+
+Subscribes ``clutch_pedal`` and ``throttle`` (std_msgs/Float64, 0..1), advances the
+driveline simulation by exactly the clock time elapsed at every tick (or, in
+``lockstep`` pacing, only up to the newest input's stamp), and publishes
+``wheel_torque/left|right`` (geometry_msgs/WrenchStamped), ``joint_states``
+(sensor_msgs/JointState) and ``diagnostics`` (diagnostic_msgs/DiagnosticArray, ~1 Hz).
+See docs/ros.md.
+
+Time base: simulated time 0 is the clock instant ``sim_epoch_s`` (the first tick in
+realtime pacing, the first input in lockstep); every output is stamped
+``sim_epoch_s + simulated time`` (the instant the sample describes), and the epoch is
+reported in diagnostics so a client can put recorded inputs on the simulated time axis.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+import threading
+import time
+from typing import Any
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+
+from builtin_interfaces.msg import Time as TimeMsg
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import WrenchStamped
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from . import diagnostics as D
+from .inputs import InputChannel, InputQueue, Throttle
+from .pacing import TickStats
+
+PACING_MODES = ("realtime", "lockstep")
+INPUT_SOURCES = ("ros", "can")
+FRAME_LEFT, FRAME_RIGHT = "wheel_front_left", "wheel_front_right"
+DIAG_PERIOD_S = 1.0
+WARN_PERIOD_S = 1.0
+
+# Input QoS: best effort matches both reliable and best-effort publishers.
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                       reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+OUTPUT_QOS = qos_profile_sensor_data  # best effort, keep last 5, volatile
+DIAG_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+HELP = """usage: driveline_node [-h] [--ros-args ...]
+
+The driveline simulation as a ROS 2 node (package ros_driveline). Parameters
+(set with --ros-args -p name:=value or --params-file FILE):
+{params}
+Topics (relative; a namespace or remap applies): in clutch_pedal, throttle
+(std_msgs/Float64); out wheel_torque/left, wheel_torque/right (WrenchStamped),
+joint_states (JointState), diagnostics (DiagnosticArray, ~1 Hz). Service ~/reset
+(std_srvs/Trigger) leaves the error state after a divergence. See docs/ros.md.
+"""
+
+
+def _range(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+# name -> (default, description, floating range or None, read_only, constraints)
+# initial_engine_speed_rpm's default is the vehicle's idle speed (filled in at start-up).
+PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None, bool, str]] = {
+    "vehicle_params_file": ("", "vehicle parameter file (YAML/TOML); '' = built-in reference vehicle",
+                            None, True, "path to a readable file or ''"),
+    "initial_engine_speed_rpm": (None, "engine speed at start and after ~/reset, r/min "
+                                 "(default: engine.idle_speed_rpm of the vehicle file)",
+                                 (0.0, 10000.0), True, ""),
+    "launch_speed_rpm": (2400.0, "engine-management launch limiter set-point, r/min; 0 = off "
+                         "(rev limit only)", (0.0, 10000.0), True, "0 or the limiter speed"),
+    "publish_rate_hz": (1000.0, "tick and output rate, Hz (each tick advances the simulation "
+                        "by the elapsed clock time)", (1.0, 5000.0), True, ""),
+    "pacing": ("realtime", "realtime: advance by the elapsed clock (wall, or /clock with "
+               "use_sim_time); lockstep: advance only to the newest input's receive stamp",
+               None, True, "one of: realtime, lockstep"),
+    "input_timeout_s": (0.1, "an input older than this is reported stale in diagnostics, s",
+                        (0.001, 3600.0), False, ""),
+    "input_source": ("ros", "where driver inputs come from: ros (topics) or can (can_bridge)",
+                     None, True, "one of: ros, can"),
+    "can_interface": ("virtual", "python-can interface for input_source=can", None, True, ""),
+    "can_channel": ("vcan0", "python-can channel for input_source=can", None, True, ""),
+    "can_dbc": ("", "DBC file for input_source=can; '' = the packaged DBC", None, True, ""),
+}
+
+
+def stamp_msg(t_s: float) -> TimeMsg:
+    ns = int(round(t_s * 1e9))
+    return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class DrivelineNode(Node):
+    """The live driveline simulation. All work happens in the executor's thread."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("driveline_node", **kwargs)
+        self.config_errors: list[str] = []
+        self.error: str | None = None  # error state (config, CAN, divergence); None = running
+        self.sim = None
+        self.bridge = None
+        self._warn = Throttle(WARN_PERIOD_S)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+
+        self._declare_parameters()
+        self.period_s = 1.0 / self.p["publish_rate_hz"]
+        self.stats = TickStats(self.period_s)
+        self.inputs = {"clutch_pedal": InputChannel("clutch_pedal"), "throttle": InputChannel("throttle")}
+        self.queue = InputQueue()
+        self.epoch_s: float | None = None
+        self.last_clock_s: float | None = None
+        self.clock_jumps_back = 0
+        self.tick_clock_s: float | None = None  # node-clock time of the last tick
+        self.published = 0
+        self._w_published = 0
+        self.divergences = 0
+        self.bridge_errors = 0
+        self.out = None
+
+        self._build_simulator()
+        self._make_io()
+        if self.p["input_source"] == "can" and not self.config_errors:
+            self._open_can()
+        if self.config_errors and self.error is None:
+            self.error = "configuration error: " + "; ".join(self.config_errors)
+        if self.error:
+            self.get_logger().error(self.error + " (staying alive in the error state; see diagnostics)")
+
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        # Ticks: with the wall clock, a dedicated pacing thread sleeps to absolute
+        # deadlines (an rclpy timer in the executor costs more CPU than the physics and
+        # skips late ticks); with use_sim_time, a timer on the node clock follows /clock.
+        # Either way each tick advances by the clock time elapsed (see _tick).
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self.timer = None
+        self._thread = None
+        self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
+        if self.use_sim_time:
+            self.timer = self.create_timer(self.period_s, self._tick_guarded)
+        else:
+            self._thread = threading.Thread(target=self._pace_loop, name="driveline-pacing", daemon=True)
+        # diagnostics run on the steady clock so they keep coming without /clock
+        self.diag_timer = self.create_timer(DIAG_PERIOD_S, self._publish_diagnostics, clock=self._steady)
+        self.get_logger().info(
+            f"driveline_node ready: pacing={self.p['pacing']} rate={self.p['publish_rate_hz']:g} Hz "
+            f"input_source={self.p['input_source']} launch_speed={self.p['launch_speed_rpm']:g} r/min "
+            f"initial_engine_speed={self.p['initial_engine_speed_rpm']:g} r/min "
+            f"use_sim_time={self.use_sim_time}")
+        if self._thread is not None:
+            self._thread.start()
+
+    # -- parameters --------------------------------------------------------------------
+    def _declare_parameters(self) -> None:
+        self.p: dict[str, Any] = {}
+        for name, (default, desc, rng, ro, constraints) in PARAMETERS.items():
+            if name == "initial_engine_speed_rpm":
+                default = self._idle_speed_default()
+            d = ParameterDescriptor(name=name, description=desc, read_only=ro,
+                                    additional_constraints=constraints)
+            if rng is not None:
+                d.floating_point_range = _range(*rng)
+            try:
+                value = self.declare_parameter(name, default, d).value
+            except (InvalidParameterValueException, InvalidParameterTypeException, ParameterException) as exc:
+                self.config_errors.append(f"parameter {name}: {exc}")
+                value = self.declare_parameter(name, default, d, ignore_override=True).value
+            self.p[name] = value
+        if self.p["pacing"] not in PACING_MODES:
+            self.config_errors.append(f"parameter pacing must be one of {PACING_MODES}, got {self.p['pacing']!r}")
+        if self.p["input_source"] not in INPUT_SOURCES:
+            self.config_errors.append(
+                f"parameter input_source must be one of {INPUT_SOURCES}, got {self.p['input_source']!r}")
+
+    def _idle_speed_default(self) -> float:
+        """engine.idle_speed_rpm of the vehicle file named by the override (or built-in)."""
+        from sim_core import load_params
+
+        path = ""
+        ov = self._parameter_overrides.get("vehicle_params_file")
+        if ov is not None and isinstance(ov.value, str):
+            path = ov.value
+        try:
+            return float(load_params(path or None).engine.idle_speed_rpm)
+        except Exception:  # reported properly when the simulator is built
+            return 800.0
+
+    def _on_set_parameters(self, params) -> SetParametersResult:
+        for prm in params:
+            if prm.name == "input_timeout_s":
+                self.p["input_timeout_s"] = float(prm.value)
+        return SetParametersResult(successful=True)
+
+    # -- set-up --------------------------------------------------------------------------
+    def _build_simulator(self) -> None:
+        from sim_core import InitialCondition, ParameterError, Simulator, load_params
+
+        if self.config_errors:
+            return
+        try:
+            params = load_params(self.p["vehicle_params_file"] or None)
+        except (ParameterError, OSError, ValueError) as exc:
+            self.config_errors.append(f"vehicle_params_file: {exc}")
+            return
+        launch = self.p["launch_speed_rpm"]
+        try:
+            self.sim = Simulator(params, InitialCondition(engine_speed_rpm=self.p["initial_engine_speed_rpm"]),
+                                 governor_speed_rpm=launch if launch > 0 else None)
+        except (ValueError, ParameterError) as exc:
+            self.config_errors.append(f"simulator: {exc}")
+            return
+        self.out = self.sim.output()
+
+    def _make_io(self) -> None:
+        from sim_core import INERTIAS
+
+        self.pub_left = self.create_publisher(WrenchStamped, "wheel_torque/left", OUTPUT_QOS)
+        self.pub_right = self.create_publisher(WrenchStamped, "wheel_torque/right", OUTPUT_QOS)
+        self.pub_joints = self.create_publisher(JointState, "joint_states", OUTPUT_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", DIAG_QOS)
+        if self.p["input_source"] == "ros":  # with input_source=can the topics are not read
+            self.sub_pedal = self.create_subscription(
+                Float64, "clutch_pedal", lambda m: self._on_input("clutch_pedal", m), INPUT_QOS)
+            self.sub_throttle = self.create_subscription(
+                Float64, "throttle", lambda m: self._on_input("throttle", m), INPUT_QOS)
+        self.srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
+        self._msg_left = WrenchStamped()
+        self._msg_left.header.frame_id = FRAME_LEFT
+        self._msg_right = WrenchStamped()
+        self._msg_right.header.frame_id = FRAME_RIGHT
+        self._msg_joints = JointState()
+        self._msg_joints.name = list(INERTIAS)
+
+    def _open_can(self) -> None:
+        try:
+            from can_bridge.bridge import CanBridge
+        except Exception as exc:  # the CAN helper's module is missing or broken
+            self.error = f"input_source=can but can_bridge.bridge is unavailable: {exc!r}"
+            return
+        try:
+            self.bridge = CanBridge(self.p["can_interface"], self.p["can_channel"],
+                                    dbc=self.p["can_dbc"] or None,
+                                    input_timeout_s=self.p["input_timeout_s"])
+        except Exception as exc:
+            self.error = (f"cannot open CAN {self.p['can_interface']}:{self.p['can_channel']}: {exc!r}")
+            self.bridge = None
+
+    # -- clocks ----------------------------------------------------------------------------
+    def now_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    # -- inputs ----------------------------------------------------------------------------
+    def _on_input(self, name: str, msg: Float64) -> None:
+        now = self.now_s()
+        ch = self.inputs[name]
+        reason = ch.offer(msg.data, now)
+        if reason is not None:
+            self._warn_throttled(f"input:{name}",
+                                 f"rejected {name} = {msg.data!r} ({reason}); keeping the last good value "
+                                 f"{ch.value!r} ({ch.rejected_total} rejected so far)")
+            return
+        if self.p["pacing"] == "lockstep" and self.epoch_s is None and now > 0:
+            self.epoch_s = now
+        if name == "clutch_pedal":
+            self.queue.push(now, clutch_pedal=ch.value)
+        else:
+            self.queue.push(now, throttle=ch.value)
+
+    def _warn_throttled(self, key: str, text: str) -> None:
+        if self._warn.ready(key, time.monotonic()):
+            n = self._warn.take_suppressed(key)
+            self.get_logger().warning(text + (f" [{n} similar suppressed]" if n else ""))
+
+    def _poll_can(self, now: float) -> None:
+        try:
+            self.bridge.poll()
+            pedal, thr = self.bridge.latest_inputs
+            age = self.bridge.input_age_s()
+        except Exception as exc:
+            self.bridge_errors += 1
+            self._warn_throttled("can", f"CAN bridge poll failed: {exc!r}")
+            return
+        stamp = now - age if age is not None else now
+        for name, v in (("clutch_pedal", pedal), ("throttle", thr)):
+            ch = self.inputs[name]
+            if v is None or v == ch.value:
+                continue
+            if ch.offer(v, stamp) is None:
+                if self.p["pacing"] == "lockstep" and self.epoch_s is None:
+                    self.epoch_s = stamp
+                self.queue.push(stamp, **{name: ch.value})
+        if age is not None:  # the bridge's age is authoritative for staleness
+            for ch in self.inputs.values():
+                if ch.stamp_s is not None:
+                    ch.stamp_s = max(ch.stamp_s, now - age)
+
+    # -- the tick ----------------------------------------------------------------------------
+    def _pace_loop(self) -> None:
+        """Wall-clock pacing thread: tick at absolute deadlines k * period."""
+        period = self.period_s
+        next_t = time.monotonic() + period
+        while not self._stop.is_set():
+            delay = next_t - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            if self._stop.is_set():
+                break
+            self._tick_guarded()
+            next_t += period
+            behind = time.monotonic() - next_t
+            if behind > period:  # missed whole periods: the next tick catches them up
+                next_t += period * int(behind / period)
+
+    def _tick_guarded(self) -> None:
+        try:
+            with self._lock:
+                self._tick()
+        except Exception as exc:  # never let the pacing thread or the executor die
+            if not rclpy.ok():
+                self._stop.set()
+                return
+            self._warn_throttled("tick", f"tick failed: {exc!r}")
+
+    def _tick(self) -> None:
+        start = time.perf_counter()
+        if self.error is not None or self.sim is None:
+            return
+        now = self.now_s()
+        if now <= 0.0:  # use_sim_time and no /clock yet
+            return
+        if self.bridge is not None:
+            self._poll_can(now)
+        if self.p["pacing"] == "realtime":
+            if self.epoch_s is None:
+                self.epoch_s = now
+            target = now - self.epoch_s
+        else:
+            newest = self.queue.newest_stamp_s
+            if self.epoch_s is None or newest is None:
+                self.stats.tick(start, time.perf_counter(), 0.0)
+                return
+            target = newest - self.epoch_s
+        if self.last_clock_s is not None and now < self.last_clock_s:
+            self.clock_jumps_back += 1
+            self._warn_throttled("clock", f"clock jumped back by {self.last_clock_s - now:.6f} s; "
+                                 "holding the simulation until it catches up")
+        self.last_clock_s = now
+        self.tick_clock_s = now
+        t_before = self.sim.time_s
+        try:
+            for stamp, pedal, thr in self.queue.pop_until(self.epoch_s + target):
+                t_in = stamp - self.epoch_s
+                if t_in > self.sim.time_s:
+                    self.sim.advance_to(t_in)
+                self.sim.set_inputs(clutch_pedal=pedal, throttle=thr)
+            if target > self.sim.time_s:
+                self.out = self.sim.advance_to(target)
+            elif self.p["pacing"] == "lockstep" and self.sim.time_s <= t_before:
+                self.stats.tick(start, time.perf_counter(), 0.0)
+                return
+        except Exception as exc:  # SimulationDiverged, or anything else from the physics
+            self._enter_divergence(exc)
+            return
+        self._publish_outputs(self.out)
+        if self.bridge is not None:
+            try:
+                self.bridge.publish(self.out, now)
+            except Exception as exc:
+                self.bridge_errors += 1
+                self._warn_throttled("can-pub", f"CAN bridge publish failed: {exc!r}")
+        self.stats.tick(start, time.perf_counter(), self.sim.time_s - t_before)
+
+    def _enter_divergence(self, exc: Exception) -> None:
+        self.divergences += 1
+        self.error = f"simulation diverged: {exc} (call ~/reset to restart)"
+        self.get_logger().error(self.error)
+
+    def _publish_outputs(self, o) -> None:
+        st = stamp_msg(self.epoch_s + o.time_s)
+        m = self._msg_left
+        m.header.stamp = st
+        m.wrench.torque.y = o.driveshaft_torque_lh_nm
+        m.wrench.force.x = o.tyre_force_lh_n
+        self.pub_left.publish(m)
+        m = self._msg_right
+        m.header.stamp = st
+        m.wrench.torque.y = o.driveshaft_torque_rh_nm
+        m.wrench.force.x = o.tyre_force_rh_n
+        self.pub_right.publish(m)
+        j = self._msg_joints
+        j.header.stamp = st
+        j.position = o.angle_rad
+        j.velocity = o.speed_rad_s
+        j.effort = o.net_torque_nm
+        self.pub_joints.publish(j)
+        self.published += 1
+        self._w_published += 1
+
+    # -- reset service ------------------------------------------------------------------
+    def _on_reset(self, request, response):
+        with self._lock:
+            return self._reset(response)
+
+    def _reset(self, response):
+        if self.sim is None or self.config_errors or (self.error and not self.error.startswith("simulation")):
+            response.success = False
+            response.message = f"cannot reset: {self.error}"
+            return response
+        self.sim.reset()
+        self.out = self.sim.output()
+        self.queue.items.clear()
+        self.epoch_s = None
+        self.last_clock_s = None
+        self.tick_clock_s = None
+        self.error = None
+        response.success = True
+        response.message = "simulation reset to the initial condition"
+        self.get_logger().info(response.message)
+        return response
+
+    # -- diagnostics ------------------------------------------------------------------------
+    def diagnostics_values(self) -> list:
+        now_steady = time.perf_counter()
+        with self._lock:
+            w = self.stats.window(now_steady)
+        span = w["window_s"]
+        out_rate = self._w_published / span if span > 0 else 0.0
+        self._w_published = 0
+        now = self.now_s()
+        fq = self.get_fully_qualified_name()
+        sim_t = self.sim.time_s if self.sim is not None else math.nan
+        if self.epoch_s is None:
+            drift_ms = math.nan
+        elif self.p["pacing"] == "realtime" and self.tick_clock_s is not None:
+            drift_ms = ((self.tick_clock_s - self.epoch_s) - sim_t) * 1e3
+        else:
+            drift_ms = ((now - self.epoch_s) - sim_t) * 1e3
+        statuses = []
+
+        # pacing
+        lvl, msg = D.OK, "running"
+        if self.error:
+            lvl, msg = D.ERROR, self.error
+        elif self.epoch_s is None:
+            lvl, msg = D.WARN, ("waiting for the first input (lockstep)" if self.p["pacing"] == "lockstep"
+                                else "waiting for the clock")
+        elif w["overruns_window"] > 0:
+            lvl, msg = D.WARN, f"{int(w['overruns_window'])} overrun(s) in the last window"
+        statuses.append(D.status(f"{fq}: pacing", lvl, msg, {
+            "state": "error" if self.error else "running",
+            "pacing": self.p["pacing"],
+            "use_sim_time": self.use_sim_time,
+            "publish_rate_hz": self.p["publish_rate_hz"],
+            "achieved_rate_hz": out_rate,
+            "tick_rate_hz": w["tick_rate_hz"],
+            "jitter_p50_ms": w["jitter_p50_ms"],
+            "jitter_p99_ms": w["jitter_p99_ms"],
+            "jitter_max_ms": w["jitter_max_ms"],
+            "compute_p99_ms": w["compute_p99_ms"],
+            "compute_max_ms": w["compute_max_ms"],
+            "overruns": self.stats.overruns,
+            "overruns_window": int(w["overruns_window"]),
+            "late_ticks": self.stats.late_ticks,
+            "caught_up_s": self.stats.caught_up_s,
+            "ticks": self.stats.ticks,
+            "published": self.published,
+            "real_time_factor": w["real_time_factor"],
+            "sim_time_s": sim_t,
+            "clock_time_s": now,
+            "sim_epoch_s": self.epoch_s if self.epoch_s is not None else math.nan,
+            # realtime: clock time elapsed since the epoch at the last tick minus simulated
+            # time (under one 10 us step); lockstep: how far the simulation lags the clock
+            "drift_ms": drift_ms,
+            "clock_jumps_back": self.clock_jumps_back,
+        }))
+
+        # inputs
+        timeout = self.p["input_timeout_s"]
+        stale = [n for n, ch in self.inputs.items() if ch.stale(now, timeout)]
+        rejected = {f"rejected_{n}_{k}": c for n, ch in self.inputs.items() for k, c in ch.rejected.items()}
+        total_rej = sum(ch.rejected_total for ch in self.inputs.values())
+        lvl, msg = D.OK, "inputs fresh"
+        if self.error and self.error.startswith(("configuration", "input_source", "cannot open")):
+            lvl, msg = D.ERROR, self.error
+        elif stale:
+            lvl, msg = D.WARN, "stale: " + ", ".join(stale)
+        if lvl == D.OK and total_rej:
+            msg = f"inputs fresh; {total_rej} rejected so far"
+        vals: dict[str, object] = {"input_source": self.p["input_source"], "input_timeout_s": timeout,
+                                   "stale": ",".join(stale), "rejected_total": total_rej}
+        for n, ch in self.inputs.items():
+            age = ch.age_s(now)
+            vals[n] = ch.value if ch.value is not None else math.nan
+            vals[f"{n}_age_s"] = age if age is not None else math.nan
+            vals[f"{n}_received"] = ch.received
+            vals[f"{n}_stale"] = n in stale
+            vals[f"{n}_rejected"] = ch.rejected_total
+        vals.update(rejected)
+        vals["queued"] = len(self.queue)
+        if self.bridge is not None:
+            vals["can_bridge_errors"] = self.bridge_errors
+            try:
+                for k, v in (self.bridge.status() or {}).items():
+                    vals[f"can_{k}"] = v
+            except Exception as exc:
+                vals["can_status_error"] = repr(exc)
+        statuses.append(D.status(f"{fq}: inputs", lvl, msg, vals))
+
+        # simulation
+        o = self.out
+        lvl, msg = D.OK, "simulating"
+        if self.sim is None:
+            lvl, msg = D.ERROR, self.error or "no simulator"
+        elif self.error and self.error.startswith("simulation"):
+            lvl, msg = D.ERROR, self.error
+        svals: dict[str, object] = {"diverged": bool(self.sim.diverged) if self.sim else False,
+                                    "divergences": self.divergences}
+        if o is not None:
+            svals.update({
+                "engine_speed_rpm": o.engine_speed_rpm,
+                "engine_torque_nm": o.engine_torque_nm,
+                "throttle_effective": o.throttle_effective,
+                "clutch_state": "locked" if o.clutch_stuck else ("open" if o.clamp_load_n <= 0 else "slipping"),
+                "clutch_torque_nm": o.clutch_torque_nm,
+                "clutch_slip_rad_s": o.clutch_slip_rad_s,
+                "clamp_load_n": o.clamp_load_n,
+                "wheel_torque_left_nm": o.driveshaft_torque_lh_nm,
+                "wheel_torque_right_nm": o.driveshaft_torque_rh_nm,
+                "launch_speed_rpm": self.p["launch_speed_rpm"],
+            })
+            if msg == "simulating":
+                msg = f"clutch {svals['clutch_state']}, engine {o.engine_speed_rpm:.0f} r/min"
+        statuses.append(D.status(f"{fq}: simulation", lvl, msg, svals))
+        return statuses
+
+    def _publish_diagnostics(self) -> None:
+        try:
+            statuses = self.diagnostics_values()
+            self.pub_diag.publish(D.array(self.get_clock().now().to_msg(), statuses))
+        except Exception as exc:  # diagnostics must never take the node down
+            self._warn_throttled("diag", f"diagnostics failed: {exc!r}")
+
+    # -- shutdown ------------------------------------------------------------------------------
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=2.0)
+        if self.bridge is not None:
+            try:
+                self.bridge.close()
+            except Exception as exc:
+                self.get_logger().warning(f"CAN bridge close failed: {exc!r}")
+            self.bridge = None
+
+
+def _wants_help(argv: list[str]) -> bool:
+    head = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    return any(a in ("-h", "--help") for a in head)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    if _wants_help(argv):
+        lines = []
+        for name, (default, desc, rng, ro, _c) in PARAMETERS.items():
+            d = "idle of the vehicle" if default is None else repr(default)
+            r = f" [{rng[0]:g}..{rng[1]:g}]" if rng else ""
+            lines.append(f"  {name} (default {d}{r}{', read-only' if ro else ''}): {desc}")
+        print(HELP.format(params="\n".join(lines)))
+        return 0
+    sys.setswitchinterval(0.0005)  # let the pacing thread in quickly when callbacks run
+    rclpy.init(args=argv)  # installs SIGINT and SIGTERM handlers: both shut down cleanly
+    node = None
+    code = 0
+    try:
+        node = DrivelineNode()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except Exception as exc:  # pragma: no cover - last resort, never a bare traceback
+        print(f"driveline_node: fatal: {exc!r}", file=sys.stderr)
+        code = 1
+    finally:
+        if node is not None:
+            node.close()
+            s = node.stats
+            print(f"driveline_node: shut down after {s.ticks} ticks, simulated "
+                  f"{(node.sim.time_s if node.sim else 0.0):.3f} s, {s.overruns} overruns, "
+                  f"{s.late_ticks} late ticks", file=sys.stderr, flush=True)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
