@@ -160,7 +160,8 @@ def fit_element_damping(G: np.ndarray, C_target: np.ndarray, phi: np.ndarray, w:
     A = np.stack([((pf.T @ np.outer(g, g) @ pf) * scale)[iu] for g in G], axis=1)
     c, _ = scipy.optimize.nnls(A, target)
     C_fit = G.T @ np.diag(c) @ G
-    err = float(np.linalg.norm(A @ c - target) / np.linalg.norm(target))
+    norm = float(np.linalg.norm(target))
+    err = float(np.linalg.norm(A @ c - target) / norm) if norm > 0 else 0.0
     return c, C_fit, err
 
 

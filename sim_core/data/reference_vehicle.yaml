@@ -7,7 +7,7 @@ name: reference C-segment FWD, 6-speed manual
 
 engine:
   inertia_kg_m2: 0.20            # 1.6 l four + dual-mass-free flywheel: mid of the 0.15-0.25 typical range
-  full_load_speed_rpm: [0, 600, 1000, 1500, 2000, 2400, 3000, 4000, 5000, 6000, 6500]
+  full_load_speed_rpm: [0, 600, 1000, 1500, 2000, 2400, 3000, 4000, 5000, 6000, 6500]  # breakpoints of the curve below
   full_load_torque_nm: [0, 101, 132, 154, 164, 170, 172, 170, 159, 143, 127]  # CAL: 170 N m at 2400 r/min, top of the 150-170 guidance (1.0 EcoBoost: 170 flat)
   friction_torque_nm: 8.0        # motoring friction ~8-12 N m for a 1.6 l at low speed
   friction_nm_per_rad_s: 0.02    # rises to ~15 N m at 3000 r/min (pumping + rubbing)
@@ -36,8 +36,8 @@ clutch:
 damper:
   drive_stage_stiffness_nm_per_deg: [0.3, 20.0]  # idle rattle stage, then the main drive stage
   drive_stage_end_deg: [3.0, 11.0]               # 180 N m at the end of the drive stage (> engine max torque)
-  coast_stage_stiffness_nm_per_deg: [0.3, 12.0]
-  coast_stage_end_deg: [3.0, 8.0]
+  coast_stage_stiffness_nm_per_deg: [0.3, 12.0]  # coast side softer than drive, usual asymmetric design
+  coast_stage_end_deg: [3.0, 8.0]               # shorter coast travel: 61 N m at the coast stop
   stop_stiffness_nm_per_rad: 40000               # stop pins: springs solid, hub on the plate
   linearise_stage: 1                             # drive stage for the linear model
 
@@ -50,7 +50,7 @@ gearbox:
   driven_gear_inertia_kg_m2: 0.004  # first-gear wheel, ~120 mm
   synchro_inertia_kg_m2: 0.002      # hub and sleeve
   synchro_stiffness_nm_per_rad: 80000  # dog teeth and hub splines
-  synchro_half_backlash_deg: 1.0    # dog-tooth lash, ~0.5 deg at the output shaft each side... total 2 deg
+  synchro_half_backlash_deg: 1.0    # dog-tooth lash: 2 deg total at the output shaft, 0.5 deg seen at the wheel
   output_shaft_inertia_kg_m2: 0.003 # output shaft with final-drive pinion
   output_shaft_stiffness_nm_per_rad: 60000  # short, stout shaft
 
@@ -70,22 +70,22 @@ left:
   tyre_belt_inertia_kg_m2: 0.50         # 205/55 R16 belt and tread
 
 right:
-  spline_stiffness_nm_per_rad: 200000
-  spline_half_backlash_deg: 0.15
-  inboard_joint_inertia_kg_m2: 0.003
+  spline_stiffness_nm_per_rad: 200000   # same side-gear spline as LH
+  spline_half_backlash_deg: 0.15        # same as LH
+  inboard_joint_inertia_kg_m2: 0.003    # same joint as LH
   halfshaft_stiffness_nm_per_rad: 7718  # CAL: longer RH shaft (intermediate-shaft layout); sets the RH peak
-  hub_inertia_kg_m2: 0.60
-  tyre_stiffness_nm_per_rad: 15000
-  tyre_belt_inertia_kg_m2: 0.50
+  hub_inertia_kg_m2: 0.60               # same corner as LH
+  tyre_stiffness_nm_per_rad: 15000      # same tyre as LH
+  tyre_belt_inertia_kg_m2: 0.50         # same tyre as LH
 
 vehicle:
   mass_kg: 1400                 # kerb + driver, within 1300-1500 kg
   tyre_radius_m: 0.305          # loaded radius of 205/55 R16 (r0 = 0.316 m)
-  rolling_resistance_coeff: 0.012
+  rolling_resistance_coeff: 0.012  # common value for passenger tyres (0.012-0.013)
   drag_coeff: 0.30              # C-segment hatchback
-  frontal_area_m2: 2.2
-  air_density_kg_m3: 1.2
-  headwind_m_s: 0.0
+  frontal_area_m2: 2.2          # C-segment hatchback
+  air_density_kg_m3: 1.2        # 20 degC, sea level
+  headwind_m_s: 0.0             # still air
   grade_deg: 0.0                # level ground, as the snap-start
   standstill_speed_m_s: 0.01    # rolling resistance fades to zero below this speed
 

@@ -1,0 +1,141 @@
+"""An independent integration path: the same equations in matrix form, plain numpy,
+integrated by scipy's ``solve_ivp`` with tight tolerances.
+
+It shares the parameter set and the model *definition* with the compiled kernel but
+none of its code: deflections are ``G @ phi`` with the gradient matrix of the linear
+model, torques go back through ``G.T``, the clamp load is the ideal continuous ramp.
+Used by the tests (RK4 vs solve_ivp) and by the benchmark (speed baseline).
+Valid while the clutch slips or sticks without re-slip; meant for short windows.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from .layout import DAMPER, N_DOF, N_ELEM
+from .linear import element_arrays, inertias, linear_model, modes
+from .params import VehicleModel
+from .plant import G_M_S2, RPM, damper_table, steady_throttle
+from .scenario import Scenario
+
+
+@dataclass(frozen=True)
+class ReferenceResult:
+    t: np.ndarray
+    element_torque_nm: np.ndarray  # (samples, N_ELEM)
+    speed_rad_s: np.ndarray  # (samples, N_DOF)
+    nfev: int
+
+
+class ReferenceModel:
+    """Right-hand side f(t, y) of the driveline in matrix form (y = [phi, omega, gov])."""
+
+    def __init__(self, m: VehicleModel, scenario: Scenario) -> None:
+        self.m, self.sc = m, scenario
+        lm = linear_model(m, scenario.gear)
+        self.G = lm.gradient
+        self.J = inertias(m)
+        _, self.k, self.lash = element_arrays(m, scenario.gear)
+        self.c = modes(m, "first").element_damping_nm_s_per_rad
+        self.dmp_x, self.dmp_t = damper_table(m)
+        e = m.engine
+        self.fl_w = np.array(e.full_load_speed_rpm) * RPM
+        self.fl_t = np.array(e.full_load_torque_nm)
+        self.gov_w = scenario.engine_speed_rpm * RPM
+        self.reff = m.clutch_effective_radius_m
+        self.fmax = m.clutch.max_clamp_load_n
+        v = m.vehicle
+        half = 0.5 * v.mass_kg * G_M_S2
+        self.roll = v.rolling_resistance_coeff * half * math.cos(math.radians(v.grade_deg))
+        self.grade = half * math.sin(math.radians(v.grade_deg))
+        self.aero = 0.25 * v.air_density_kg_m3 * v.drag_coeff * v.frontal_area_m2
+        idle_w = e.idle_speed_rpm * RPM
+        self.idle_w = idle_w
+        self.idle_ff = (e.friction_torque_nm + e.friction_nm_per_rad_s * idle_w) / float(
+            np.interp(idle_w, self.fl_w, self.fl_t))
+
+    def clamp(self, t: float) -> float:
+        s = self.sc
+        return self.fmax * min(max((t - s.pedal_release_s) / s.clamp_ramp_s, 0.0), 1.0)
+
+    def element_torques(self, phi: np.ndarray, w: np.ndarray) -> np.ndarray:
+        d = self.G @ phi
+        dv = self.G @ w
+        over = np.abs(d) - self.lash
+        contact = over > 0
+        spring = np.where(contact, self.k * np.sign(d) * over, 0.0)
+        damper = np.where(contact, self.c * dv, 0.0)
+        d0 = d[DAMPER]
+        if self.dmp_x[0] <= d0 <= self.dmp_x[-1]:
+            spring[DAMPER] = np.interp(d0, self.dmp_x, self.dmp_t)
+        else:
+            end = -1 if d0 > self.dmp_x[-1] else 0
+            spring[DAMPER] = self.dmp_t[end] + self.m.damper.stop_stiffness_nm_per_rad * (d0 - self.dmp_x[end])
+        damper[DAMPER] = self.c[DAMPER] * dv[DAMPER]
+        return spring + damper
+
+    def __call__(self, t: float, y: np.ndarray) -> np.ndarray:
+        m, e = self.m, self.m.engine
+        phi, w, gi = y[:N_DOF], y[N_DOF:2 * N_DOF], y[2 * N_DOF]
+        te = self.element_torques(phi, w)
+        torque = -self.G.T @ te  # generalised torques from the couplings
+        # engine with governors
+        w1 = w[0]
+        full = float(np.interp(w1, self.fl_w, self.fl_t))
+        fric = (e.friction_torque_nm + e.friction_nm_per_rad_s * abs(w1)) * min(max(w1, -1.0), 1.0)
+        u_gov = min(max(e.governor_gain_per_rad_s * (self.gov_w - w1) + gi, 0.0), 1.0)
+        u = min(self.sc.throttle, u_gov)
+        u = max(u, min(max(e.idle_gain_per_rad_s * (self.idle_w - w1) + self.idle_ff, 0.0), 1.0))
+        t_eng = u * full - fric
+        # clutch, Karnopp
+        F = self.clamp(t)
+        faces_r = m.clutch.faces * self.reff
+        slip = w1 - w[1]
+        cap_s = faces_r * m.clutch.mu_static * F
+        mu_k = max(m.clutch.mu_kinetic + m.clutch.mu_kinetic_gradient_s_per_m * abs(slip) * self.reff, 0.0)
+        cap_k = faces_r * mu_k * F
+        if abs(slip) < m.clutch.stick_window_rad_s:
+            j1, j2 = self.J[0], self.J[1]
+            need = (j2 * t_eng - j1 * torque[1]) / (j1 + j2)
+            t_cl = need if abs(need) <= cap_s else math.copysign(cap_s, need)
+        else:
+            t_cl = math.copysign(cap_k, slip)
+        torque[0] += t_eng - t_cl
+        torque[1] += t_cl
+        R = m.vehicle.tyre_radius_m
+        for i in (N_DOF - 2, N_DOF - 1):
+            v = w[i] * R
+            rel = v - m.vehicle.headwind_m_s
+            f = self.roll * min(max(v / m.vehicle.standstill_speed_m_s, -1.0), 1.0) + self.aero * rel * abs(rel) + self.grade
+            torque[i] -= f * R
+        err = self.gov_w - w1
+        integrate = not ((err > 0 and (gi >= 1 or u_gov >= 1 or self.sc.throttle < u_gov)) or (err < 0 and (gi <= 0 or u_gov <= 0)))
+        dgi = e.governor_integral_gain_per_rad * err if integrate else 0.0
+        return np.concatenate([w, torque / self.J, [dgi]])
+
+    def initial_state(self) -> np.ndarray:
+        m, s = self.m, self.sc
+        from .linear import gear_ratio
+
+        ww = s.vehicle_speed_m_s / m.vehicle.tyre_radius_m
+        wo = ww * m.final_drive.ratio
+        wi = wo * gear_ratio(m, s.gear)
+        w = np.array([s.engine_speed_rpm * RPM, wi, wi, wo, wo, wo, ww] + [ww] * 6)
+        return np.concatenate([np.zeros(N_DOF), w, [steady_throttle(m, s.engine_speed_rpm)]])
+
+
+def solve_reference(m: VehicleModel, scenario: Scenario, t_end_s: float, *, dt_out_s: float = 1e-4,
+                    rtol: float = 1e-9, atol: float = 1e-9, method: str = "DOP853") -> ReferenceResult:
+    model = ReferenceModel(m, scenario)
+    t_eval = np.arange(0.0, t_end_s + dt_out_s / 2, dt_out_s)
+    sol = solve_ivp(model, (0.0, t_end_s), model.initial_state(), method=method, t_eval=t_eval,
+                    rtol=rtol, atol=atol, max_step=1e-3)
+    if not sol.success:
+        raise RuntimeError(f"solve_ivp failed: {sol.message}")
+    y = sol.y.T
+    torques = np.array([model.element_torques(row[:N_DOF], row[N_DOF:2 * N_DOF]) for row in y])
+    return ReferenceResult(sol.t, torques, y[:, N_DOF:2 * N_DOF], sol.nfev)
+
