@@ -1,0 +1,200 @@
+"""Compare replayed outputs with recorded ones: max abs error, peak error, peak-time shift.
+
+Each channel is judged against a tolerance of its kind (see :data:`STRICT` and
+:data:`LIVE`; docs/bags.md explains the numbers):
+
+* trace: ``max |replay - recorded| <= trace_rtol * max|recorded| + atol``
+* peak: ``|peak_replay - peak_recorded| <= peak_rtol * |peak_recorded| + atol``
+  (peak = signed sample of largest magnitude)
+* peak time: ``|t_peak_replay - t_peak_recorded| <= peak_shift_s``; skipped ("flat")
+  when the recorded trace comes within the peak tolerance of its peak more than
+  ``peak_shift_s`` away from it (a plateau has no well-defined peak time).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from . import topics as T
+
+
+@dataclass(frozen=True)
+class Tol:
+    trace_rtol: float
+    peak_rtol: float
+    peak_shift_s: float
+    atol: float
+    gate: bool = True  # False: reported, never fails the check
+
+
+def _kind(channel: str) -> str:
+    if channel.endswith("torque.y"):
+        return "hub_torque"
+    if channel.endswith("force.x"):
+        return "tyre_force"
+    return channel.split(".")[1]  # position | velocity | effort
+
+
+# Deterministic lock-step replay on the same code + parameters reproduces every sample
+# bit for bit; these bounds only absorb floating-point differences between machines /
+# numba builds, and are tight enough that a ~0.5 % change of a physical parameter fails.
+STRICT = {
+    "hub_torque": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=0.01),
+    "tyre_force": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=0.05),
+    "position": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=1e-6),
+    "velocity": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=1e-5),
+    "effort": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=0.01),
+}
+
+# Live replay through the real-time node: inputs arrive with DDS latency and tick
+# jitter (~0.2-1.4 ms, rare outliers of tens of ms), outputs are sampled at the node's
+# tick instants. Peaks must agree within 5 % (the node issue's acceptance figure) and
+# 20 ms; whole traces within 15 % of their range. Net torques (effort) carry modes far
+# above the 500 Hz Nyquist limit of 1 kHz sampling, so sample-by-sample they are not
+# comparable between runs with different sample instants: reported, not gated.
+LIVE = {
+    "hub_torque": Tol(trace_rtol=0.15, peak_rtol=0.05, peak_shift_s=0.02, atol=1.0),
+    "tyre_force": Tol(trace_rtol=0.15, peak_rtol=0.05, peak_shift_s=0.02, atol=5.0),
+    "position": Tol(trace_rtol=0.05, peak_rtol=0.05, peak_shift_s=0.02, atol=0.01),
+    "velocity": Tol(trace_rtol=0.15, peak_rtol=0.05, peak_shift_s=0.02, atol=0.5),
+    "effort": Tol(trace_rtol=1.0, peak_rtol=1.0, peak_shift_s=1.0, atol=1.0, gate=False),
+}
+
+TOLERANCES = {"strict": STRICT, "live": LIVE}
+
+
+@dataclass
+class ChannelResult:
+    channel: str
+    kind: str
+    samples: int
+    scale: float
+    max_abs_error: float
+    max_error_time_s: float
+    allowed_error: float
+    peak_recorded: float
+    peak_replay: float
+    peak_error: float
+    allowed_peak_error: float
+    peak_time_recorded_s: float
+    peak_time_replay_s: float
+    peak_shift_s: float | None  # None = flat (not judged)
+    allowed_peak_shift_s: float
+    gate: bool
+    failures: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures or not self.gate
+
+    @property
+    def worst_ratio(self) -> float:
+        r = [self.max_abs_error / self.allowed_error if self.allowed_error > 0 else 0.0,
+             self.peak_error / self.allowed_peak_error if self.allowed_peak_error > 0 else 0.0]
+        if self.peak_shift_s is not None and self.allowed_peak_shift_s > 0:
+            r.append(abs(self.peak_shift_s) / self.allowed_peak_shift_s)
+        return max(r)
+
+
+def _peak(t: np.ndarray, y: np.ndarray) -> tuple[float, float, int]:
+    i = int(np.argmax(np.abs(y)))
+    return float(y[i]), float(t[i]), i
+
+
+def compare_channel(name: str, t_s: np.ndarray, recorded: np.ndarray, replay: np.ndarray, tol: Tol,
+                    t_replay_s: np.ndarray | None = None) -> ChannelResult:
+    """``replay`` sampled at ``t_replay_s`` (default: the recorded times; else the
+    recorded trace is linearly interpolated onto the replay times)."""
+    if t_replay_s is None:
+        t_replay_s, ref_at = t_s, recorded
+    else:
+        ref_at = np.interp(t_replay_s, t_s, recorded)
+    scale = float(np.max(np.abs(recorded))) if len(recorded) else 0.0
+    err = np.abs(replay - ref_at)
+    if len(err) and not np.all(np.isfinite(err)):
+        err = np.where(np.isfinite(err), err, np.inf)
+    k = int(np.argmax(err)) if len(err) else 0
+    max_err = float(err[k]) if len(err) else 0.0
+    allowed = tol.trace_rtol * scale + tol.atol
+    pk_rec, t_rec, _ = _peak(t_s, recorded)
+    pk_rep, t_rep, _ = _peak(t_replay_s, replay)
+    allowed_pk = tol.peak_rtol * abs(pk_rec) + tol.atol
+    pk_err = abs(pk_rep - pk_rec)
+    near = np.abs(recorded) >= abs(pk_rec) - allowed_pk
+    flat = bool(np.any(np.abs(t_s[near] - t_rec) > tol.peak_shift_s))
+    shift = None if flat else t_rep - t_rec
+    r = ChannelResult(name, _kind(name), len(replay), scale, max_err, float(t_replay_s[k]) if len(err) else 0.0,
+                      allowed, pk_rec, pk_rep, pk_err, allowed_pk, t_rec, t_rep, shift, tol.peak_shift_s, tol.gate)
+    if not max_err <= allowed:
+        r.failures.append(f"max abs error {max_err:.4g} > {allowed:.4g} (at t = {r.max_error_time_s:.4f} s)")
+    if not pk_err <= allowed_pk:
+        r.failures.append(f"peak {pk_rep:.6g} vs recorded {pk_rec:.6g}: error {pk_err:.4g} > {allowed_pk:.4g}")
+    if shift is not None and not abs(shift) <= tol.peak_shift_s + 1e-12:
+        r.failures.append(f"peak time {t_rep:.4f} s vs recorded {t_rec:.4f} s: shift {shift * 1e3:+.1f} ms "
+                          f"> {tol.peak_shift_s * 1e3:.1f} ms")
+    return r
+
+
+HEADLINE = [f"{T.WHEEL_LEFT}.torque.y", f"{T.WHEEL_RIGHT}.torque.y"]
+
+
+@dataclass
+class Comparison:
+    mode: str  # strict | live
+    results: list[ChannelResult]
+
+    @property
+    def ok(self) -> bool:
+        return all(r.ok for r in self.results)
+
+    @property
+    def failed(self) -> list[ChannelResult]:
+        return [r for r in self.results if not r.ok]
+
+    def result(self, channel: str) -> ChannelResult:
+        for r in self.results:
+            if r.channel == channel:
+                return r
+        raise KeyError(channel)
+
+    def as_dict(self) -> dict:
+        return {"mode": self.mode, "ok": self.ok,
+                "channels": {r.channel: {**{k: v for k, v in asdict(r).items() if k != "channel"}, "ok": r.ok}
+                             for r in self.results}}
+
+
+def compare(recorded: dict, replay: dict, mode: str = "strict", replay_times: dict | None = None) -> Comparison:
+    """``recorded``: channel -> io.Channel; ``replay``: channel -> values (at the
+    recorded times, or at ``replay_times[channel]`` in seconds)."""
+    tols = TOLERANCES[mode]
+    results = []
+    for name, ch in recorded.items():
+        if name not in replay:
+            continue
+        t_rep = None if replay_times is None else replay_times[name]
+        results.append(compare_channel(name, ch.t_s, ch.values, np.asarray(replay[name]), tols[_kind(name)], t_rep))
+    return Comparison(mode, results)
+
+
+def report_text(cmp: Comparison, verbose: bool = False) -> str:
+    lines = []
+    hdr = (f"{'channel':<34} {'max|err|':>10} {'allowed':>10} {'peak rec':>11} {'peak now':>11} "
+           f"{'Δpeak':>9} {'allowed':>9} {'Δt_pk ms':>9}  verdict")
+    lines.append(hdr)
+    lines.append("-" * len(hdr))
+    shown = [r for r in cmp.results if verbose or r.channel in HEADLINE or not r.ok]
+    for r in shown:
+        shift = "flat" if r.peak_shift_s is None else f"{r.peak_shift_s * 1e3:+.1f}"
+        verdict = "ok" if not r.failures else ("FAIL" if r.gate else "(not gated)")
+        lines.append(f"{r.channel:<34} {r.max_abs_error:>10.4g} {r.allowed_error:>10.4g} {r.peak_recorded:>11.5g} "
+                     f"{r.peak_replay:>11.5g} {r.peak_error:>9.3g} {r.allowed_peak_error:>9.3g} {shift:>9}  {verdict}")
+    hidden = len(cmp.results) - len(shown)
+    if hidden:
+        worst = max((r for r in cmp.results if r not in shown), key=lambda r: r.worst_ratio)
+        lines.append(f"... {hidden} more channels within tolerance (worst: {worst.channel} at "
+                     f"{worst.worst_ratio:.2g} of its allowance; --verbose lists all)")
+    for r in cmp.failed:
+        for f in r.failures:
+            lines.append(f"  {r.channel}: {f}")
+    return "\n".join(lines)

@@ -1,0 +1,518 @@
+"""The ROS side of the bags (rclpy): ``bag record`` and ``bag replay --live``.
+
+Only this module imports rclpy. DDS discovery stays on this machine: unless a Fast DDS
+profile is configured (FASTRTPS_DEFAULT_PROFILES_FILE), ROS_AUTOMATIC_DISCOVERY_RANGE
+defaults to LOCALHOST here before rclpy starts.
+
+Messages are taken raw (CDR bytes, ``raw=True`` subscriptions) and written to the bag
+unchanged; rosbags decodes the same bytes (the CDR of rclpy and rosbags match).
+"""
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from . import topics as T
+from .compare import Comparison, compare
+from .errors import BagError, BagTopicMissingError
+from .io import BagWriter, Channel, Recording, read_bag, stamp_ns, typestore, zoh_inputs
+
+NODE_NAME = "driveline_node"
+
+
+class LiveError(BagError):
+    """No node answering, a ROS problem, or a live run that produced no usable data."""
+
+
+def _localhost_only() -> None:
+    if not os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE"):
+        os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def _msg_classes() -> dict[str, Any]:
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import WrenchStamped
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64
+
+    return {T.FLOAT64: Float64, T.WRENCH_STAMPED: WrenchStamped, T.JOINT_STATE: JointState,
+            T.DIAGNOSTIC_ARRAY: DiagnosticArray}
+
+
+class _Ros:
+    """One rclpy context + node + executor thread, torn down by close()."""
+
+    def __init__(self, name: str, namespace: str = "") -> None:
+        _localhost_only()
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        from rclpy.node import Node
+
+        self.node = Node(name, namespace=namespace.strip("/") or "", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        def spin():
+            try:
+                while self.ctx.ok():
+                    self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - context shut down under us
+                pass
+
+        self._thread = threading.Thread(target=spin, name="bag-ros", daemon=True)
+        self._thread.start()
+
+    def close(self) -> None:
+        try:
+            self.ctx.try_shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+        try:
+            self.executor.shutdown(timeout_sec=0.5)
+            self.node.destroy_node()
+        except Exception:  # noqa: BLE001
+            pass
+
+    def call_reset(self, timeout_s: float = 3.0, node_name: str = NODE_NAME) -> tuple[bool, str]:
+        from std_srvs.srv import Trigger
+
+        cli = self.node.create_client(Trigger, f"{node_name}/reset")
+        try:
+            if not cli.wait_for_service(timeout_sec=timeout_s):
+                return False, f"service {self.node.get_namespace().rstrip('/')}/{node_name}/reset not available"
+            fut = cli.call_async(Trigger.Request())
+            end = time.monotonic() + timeout_s
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.005)
+            if not fut.done():
+                return False, "reset service did not answer"
+            r = fut.result()
+            return bool(r.success), str(r.message)
+        finally:
+            self.node.destroy_client(cli)
+
+    def get_node_parameters(self, names: list[str], timeout_s: float = 2.0,
+                            node_name: str = NODE_NAME) -> dict[str, Any] | None:
+        from rcl_interfaces.srv import GetParameters
+
+        cli = self.node.create_client(GetParameters, f"{node_name}/get_parameters")
+        try:
+            if not cli.wait_for_service(timeout_sec=timeout_s):
+                return None
+            fut = cli.call_async(GetParameters.Request(names=names))
+            end = time.monotonic() + timeout_s
+            while not fut.done() and time.monotonic() < end:
+                time.sleep(0.005)
+            if not fut.done():
+                return None
+            out = {}
+            for n, v in zip(names, fut.result().values):
+                # ParameterValue: type 1 bool, 2 int, 3 double, 4 string
+                out[n] = {1: v.bool_value, 2: v.integer_value, 3: v.double_value, 4: v.string_value}.get(v.type)
+            return out
+        finally:
+            self.node.destroy_client(cli)
+
+
+def _output_qos():
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    # best effort accepts the node's sensor-data publishers; a deep queue so a busy
+    # Python thread does not lose samples
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500, reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def _reliable_qos(depth: int = 100):
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+@dataclass
+class _Sink:
+    """Collects raw messages per topic: (receive time ns, CDR bytes)."""
+
+    rows: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
+    on_message: Callable[[str, int, bytes], None] | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def cb(self, name: str):
+        def f(data: bytes) -> None:
+            t = time.time_ns()
+            with self.lock:
+                self.rows.setdefault(name, []).append((t, bytes(data)))
+                if self.on_message is not None:
+                    self.on_message(name, t, bytes(data))
+        return f
+
+    def count(self, name: str) -> int:
+        with self.lock:
+            return len(self.rows.get(name, []))
+
+
+def _subscribe(ros: _Ros, sink: _Sink, names: list[str]) -> None:
+    cls = _msg_classes()
+    for name in names:
+        typ = T.ALL_TOPICS[name]
+        qos = _reliable_qos(10) if name == T.DIAGNOSTICS else _output_qos()
+        ros.node.create_subscription(cls[typ], name, sink.cb(name), qos, raw=True)
+
+
+def _wait_for_outputs(sink: _Sink, timeout_s: float, what: str) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if sink.count(T.WHEEL_LEFT) > 0:
+            return
+        time.sleep(0.02)
+    raise LiveError(f"no messages on {what} within {timeout_s:g} s: is driveline_node running in this "
+                    f"ROS_DOMAIN_ID ({os.environ.get('ROS_DOMAIN_ID', '0')}) and namespace, discovery on "
+                    f"localhost (ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')})?")
+
+
+def _recording_from_rows(rows: dict[str, list[tuple[int, bytes]]], path: Path) -> Recording:
+    """Decode raw live messages into a Recording (outputs at their header stamps)."""
+    ts = typestore()
+    rec = Recording(path=path, topics={})
+    for name in T.INPUT_TOPICS:
+        r = rows.get(name, [])
+        rec.inputs[name] = Channel(np.array([t for t, _ in r], dtype=np.int64),
+                                   np.array([ts.deserialize_cdr(b, T.FLOAT64).data for _, b in r], dtype=np.float64))
+    for name in (T.WHEEL_LEFT, T.WHEEL_RIGHT):
+        r = rows.get(name, [])
+        rec.topics[name] = (T.WRENCH_STAMPED, len(r))
+        if not r:
+            continue
+        msgs = [ts.deserialize_cdr(b, T.WRENCH_STAMPED) for _, b in r]
+        t = np.array([stamp_ns(m.header.stamp) for m in msgs], dtype=np.int64)
+        order = np.argsort(t, kind="stable")
+        t = t[order]
+        rec.stamps[name] = t
+        rec.log_times[name] = np.array([r[i][0] for i in order], dtype=np.int64)
+        rec.channels[f"{name}.torque.y"] = Channel(t, np.array([msgs[i].wrench.torque.y for i in order]))
+        rec.channels[f"{name}.force.x"] = Channel(t, np.array([msgs[i].wrench.force.x for i in order]))
+    r = rows.get(T.JOINT_STATES, [])
+    rec.topics[T.JOINT_STATES] = (T.JOINT_STATE, len(r))
+    if r:
+        msgs = [ts.deserialize_cdr(b, T.JOINT_STATE) for _, b in r]
+        t = np.array([stamp_ns(m.header.stamp) for m in msgs], dtype=np.int64)
+        order = np.argsort(t, kind="stable")
+        t = t[order]
+        rec.joint_names = list(msgs[0].name)
+        rec.stamps[T.JOINT_STATES] = t
+        for fld in ("position", "velocity", "effort"):
+            arr = np.array([np.asarray(getattr(msgs[i], fld), dtype=np.float64) for i in order])
+            for j, jn in enumerate(rec.joint_names):
+                rec.channels[f"{T.JOINT_STATES}.{fld}.{jn}"] = Channel(t, arr[:, j].copy())
+    return rec
+
+
+# -- bag record -----------------------------------------------------------------------------------
+@dataclass
+class RecordResult:
+    path: Path
+    counts: dict[str, int]
+    duration_s: float
+    reset: tuple[bool, str] | None
+    node_parameters: dict | None
+
+    def as_dict(self) -> dict:
+        return {"path": str(self.path), "counts": self.counts, "duration_s": self.duration_s,
+                "reset": self.reset, "node_parameters": self.node_parameters}
+
+
+def record(out: str | Path, *, duration_s: float | None = None, namespace: str = "", reset: bool = False,
+           wait_s: float = 10.0, update: bool = False, stop: threading.Event | None = None,
+           on_ready: Callable[[], None] | None = None) -> RecordResult:
+    """Subscribe to the node's topics and write every message to a bag (what
+    ``ros2 bag record`` of these topics gives, plus the metadata note).
+
+    Log time = receive time (wall clock, ns); outputs keep the node's header stamps.
+    Stops after ``duration_s`` (counted from the first output), at ``stop``, or Ctrl-C.
+    """
+    from sim_core import STEP_S, load_params
+
+    from .simrun import build_metadata, params_source_label
+
+    out = Path(out)
+    stop = stop or threading.Event()
+    ros = _Ros("driveline_bag_recorder", namespace)
+    writer = None
+    try:
+        sink = _Sink()
+        names = [*T.INPUT_TOPICS, *T.OUTPUT_TOPICS, T.DIAGNOSTICS]
+        _subscribe(ros, sink, names)
+        ros.start()
+        _wait_for_outputs(sink, wait_s, f"/{T.absolute(T.WHEEL_LEFT, namespace).lstrip('/')}")
+        node_params = ros.get_node_parameters(["vehicle_params_file", "initial_engine_speed_rpm",
+                                               "launch_speed_rpm", "pacing", "publish_rate_hz"])
+        reset_result = ros.call_reset() if reset else None
+        if reset and not reset_result[0]:
+            raise LiveError(f"--reset: {reset_result[1]}")
+        t_origin = time.time_ns()
+        pfile = (node_params or {}).get("vehicle_params_file") or None
+        try:
+            params = load_params(pfile)
+        except Exception:  # noqa: BLE001 - the node's file may live elsewhere
+            params = load_params()
+        idle = float(params.engine.idle_speed_rpm)
+        init_rpm = (node_params or {}).get("initial_engine_speed_rpm") or idle
+        launch = (node_params or {}).get("launch_speed_rpm", 2400.0)
+        meta = build_metadata(
+            source="record", params=params, base_source=params_source_label(params), overrides={},
+            manoeuvre=None, initial={"engine_speed_rpm": float(init_rpm), "gear": "first",
+                                     "clutch_pedal": 1.0, "throttle": 0.0},
+            governor_speed_rpm=float(launch) if launch else None, time_origin_ns=t_origin, step_s=STEP_S,
+            extra={"node_parameters": node_params, "reset_at_start": reset_result,
+                   "note": "log time = receive time; outputs at the node's header stamps (sim epoch + "
+                           "simulated time); replay --check assumes the node was at its initial condition "
+                           "at time_origin_ns (use --reset)"})
+        writer = BagWriter(out, meta, overwrite=update, topics=names)
+        writer.open()
+        # drop what arrived before the origin, then stream to the bag
+        with sink.lock:
+            sink.rows.clear()
+            sink.on_message = lambda name, t, data: writer.write_raw(name, t, data)
+        if on_ready is not None:
+            on_ready()
+        t0 = time.monotonic()
+        try:
+            while not stop.is_set():
+                if duration_s is not None and time.monotonic() - t0 >= duration_s:
+                    break
+                time.sleep(0.02)
+        except KeyboardInterrupt:
+            pass
+        with sink.lock:
+            sink.on_message = None
+            counts = {n: len(sink.rows.get(n, [])) for n in names}
+        writer.close()
+        writer = None
+        return RecordResult(out, counts, time.monotonic() - t0, reset_result, node_params)
+    finally:
+        if writer is not None:
+            writer.abort()
+        ros.close()
+
+
+# -- bag replay --live --------------------------------------------------------------------------
+@dataclass
+class LiveResult:
+    path: Path
+    comparison: Comparison
+    published: int
+    received: dict[str, int]
+    window_s: float
+    late_publishes: int
+    max_publish_lateness_ms: float
+    reset: tuple[bool, str] | None
+    wall_s: float
+    live: Recording = field(repr=False, default=None)
+    recorded: Recording = field(repr=False, default=None)
+    t0_ns: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.comparison.ok
+
+    def as_dict(self) -> dict:
+        d = self.comparison.as_dict()
+        d.update({"bag": str(self.path), "published": self.published, "received": self.received,
+                  "window_s": self.window_s, "late_publishes": self.late_publishes,
+                  "max_publish_lateness_ms": self.max_publish_lateness_ms, "reset": self.reset,
+                  "wall_s": self.wall_s, "notes": self.notes})
+        return d
+
+
+def live_replay(bag: str | Path, *, namespace: str = "", reset: bool = True, wait_s: float = 10.0,
+                lead_s: float = 0.3, tail_s: float = 0.2, out: str | Path | None = None,
+                update: bool = False) -> LiveResult:
+    """Publish the bag's recorded inputs in real time to a running node, record its
+    answers and compare them with the recorded outputs (LIVE tolerances).
+
+    Live outputs are put on the recorded time axis by their header stamps: the node
+    stamps each output with sim epoch + simulated time on its clock (wall), so
+    ``stamp - t0`` (t0 = wall time the first input was published) is the time since the
+    manoeuvre started. With ``reset`` the node's ~/reset service is called first so it
+    starts from its initial condition, as the recording did.
+    """
+    rec = read_bag(bag, namespace="")
+    rec.require([*T.INPUT_TOPICS, *T.OUTPUT_TOPICS])
+    origin = rec.origin_ns
+    t_in, pedal, thr = zoh_inputs(rec)
+    rel_in = (t_in - origin) * 1e-9
+    end_rel = max(c.t_ns[-1] for c in rec.channels.values()) * 1e-9 - origin * 1e-9
+    ros = _Ros("driveline_bag_player", namespace)
+    wall0 = time.monotonic()
+    try:
+        cls = _msg_classes()
+        sink = _Sink()
+        _subscribe(ros, sink, [*T.OUTPUT_TOPICS, T.DIAGNOSTICS])
+        pubs = {n: ros.node.create_publisher(cls[T.FLOAT64], n, _reliable_qos(100)) for n in T.INPUT_TOPICS}
+        ros.start()
+        _wait_for_outputs(sink, wait_s, f"/{T.absolute(T.WHEEL_LEFT, namespace).lstrip('/')}")
+        end = time.monotonic() + wait_s
+        while any(p.get_subscription_count() < 1 for p in pubs.values()):
+            if time.monotonic() > end:
+                raise LiveError("the node does not subscribe to clutch_pedal / throttle in this namespace")
+            time.sleep(0.02)
+        reset_result = ros.call_reset() if reset else None
+        notes = []
+        if reset and not reset_result[0]:
+            raise LiveError(f"node reset failed: {reset_result[1]} (use --no-reset to replay from its current state)")
+        with sink.lock:
+            sink.rows.clear()
+        msg = cls[T.FLOAT64]()
+        # t0: wall time of the first input, on the clock the node stamps with
+        start_mono = time.monotonic() + lead_s
+        t0_ns = time.time_ns() + int(lead_s * 1e9)
+        late, max_late = 0, 0.0
+        sent_rows: dict[str, list[tuple[int, bytes]]] = {n: [] for n in T.INPUT_TOPICS}
+        from rclpy.serialization import serialize_message
+
+        for k in range(len(rel_in)):
+            due = start_mono + rel_in[k]
+            delay = due - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                lateness = -delay * 1e3
+                max_late = max(max_late, lateness)
+                if lateness > 1.0:
+                    late += 1
+            wall = time.time_ns()
+            for name, v in ((T.CLUTCH_PEDAL, pedal[k]), (T.THROTTLE, thr[k])):
+                msg.data = float(v)
+                pubs[name].publish(msg)
+                if out is not None:
+                    sent_rows[name].append((wall, serialize_message(msg)))
+        # let the tail of the answer arrive
+        remaining = start_mono + end_rel + tail_s - time.monotonic()
+        if remaining > 0:
+            time.sleep(remaining)
+        time.sleep(0.05)
+        with sink.lock:
+            rows = {n: list(v) for n, v in sink.rows.items()}
+    finally:
+        ros.close()
+    wall_s = time.monotonic() - wall0
+
+    live = _recording_from_rows(rows, Path(str(bag)))
+    if not live.channels:
+        raise LiveError("the node sent no outputs during the live replay")
+    # the stamps are on the node's clock: check that it is the wall clock we scheduled on
+    first = live.stamps[T.WHEEL_LEFT][0]
+    first_recv = rows[T.WHEEL_LEFT][0][0] if rows.get(T.WHEEL_LEFT) else first
+    use_stamps = abs(first - first_recv) < 1e9
+    if not use_stamps:
+        notes.append("node stamps are not on the wall clock: using receive times instead")
+    # put the live samples on the recorded time axis, inside the recorded window
+    live_vals, live_times = {}, {}
+    for name, ch in live.channels.items():
+        if name not in rec.channels:
+            continue
+        topic = name.rsplit(".", 2)[0]
+        t_live = ch.t_ns if use_stamps else live.log_times.get(topic, ch.t_ns)
+        rel = (t_live - t0_ns) * 1e-9
+        rt = rec.channels[name]
+        lo, hi = (rt.t_ns[0] - origin) * 1e-9, (rt.t_ns[-1] - origin) * 1e-9
+        sel = (rel >= lo) & (rel <= hi)
+        live_vals[name] = ch.values[sel]
+        live_times[name] = rel[sel] + origin * 1e-9
+    if not live_vals or min(len(v) for v in live_vals.values()) < 10:
+        raise LiveError("too few live outputs inside the recorded time window to compare")
+    cmp = compare({k: rec.channels[k] for k in live_vals}, live_vals, "live", replay_times=live_times)
+    received = {n: len(rows.get(n, [])) for n in (*T.OUTPUT_TOPICS, T.DIAGNOSTICS)}
+    window = float(end_rel)
+    res = LiveResult(Path(str(bag)), cmp, len(rel_in) * 2, received, window, late, max_late, reset_result,
+                     wall_s, live, rec, t0_ns, notes)
+    if out is not None:
+        _write_live_bag(Path(out), rows, sent_rows, rec, t0_ns, update)
+    return res
+
+
+def _write_live_bag(path: Path, rows, sent_rows, rec: Recording, t0_ns: int, update: bool) -> None:
+    import copy
+
+    meta = copy.deepcopy(rec.metadata) if rec.metadata else None
+    if meta is not None:
+        meta["source"] = "live-replay"
+        meta["sim"]["time_origin_ns"] = int(t0_ns)
+        meta["live_replay_of"] = str(rec.path)
+    allrows = []
+    for name, r in list(rows.items()) + list(sent_rows.items()):
+        allrows += [(t, name, b) for t, b in r]
+    allrows.sort(key=lambda x: x[0])
+    names = [*T.INPUT_TOPICS, *T.OUTPUT_TOPICS, T.DIAGNOSTICS]
+    with BagWriter(path, meta, overwrite=update, topics=names) as w:
+        for t, name, b in allrows:
+            w.write_raw(name, t, b)
+
+
+def live_report(res: LiveResult, verbose: bool = False) -> str:
+    from .compare import report_text
+
+    lines = [f"live replay of {res.path} through the running node "
+             f"({'reset first' if res.reset else 'no reset'}): published {res.published} input messages "
+             f"over {res.window_s:.3f} s, {res.late_publishes} more than 1 ms late (max "
+             f"{res.max_publish_lateness_ms:.1f} ms)",
+             "received: " + ", ".join(f"{k} {v}" for k, v in res.received.items())]
+    lines += [f"note: {n}" for n in res.notes]
+    lines.append("tolerances: live (docs/bags.md)\n")
+    lines.append(report_text(res.comparison, verbose))
+    lines.append(f"\nwall time {res.wall_s:.1f} s")
+    lines.append("PASS" if res.ok else f"FAIL: {len(res.comparison.failed)} channels out of the live tolerance")
+    return "\n".join(lines)
+
+
+def live_plot(res: LiveResult, out_dir: str | Path) -> Path:
+    """Overlay of live vs recorded hub torques and speeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    rec, live = res.recorded, res.live
+    o = rec.origin_ns
+    fig, axes = plt.subplots(2, 1, figsize=(11, 7), sharex=True)
+    for ax, names in ((axes[0], [f"{T.WHEEL_LEFT}.torque.y", f"{T.WHEEL_RIGHT}.torque.y"]),
+                      (axes[1], [f"{T.JOINT_STATES}.velocity.J1", f"{T.JOINT_STATES}.velocity.J10L"])):
+        for n in names:
+            if n in rec.channels:
+                ax.plot((rec.channels[n].t_ns - o) * 1e-9, rec.channels[n].values, lw=1.6, alpha=0.6,
+                        label=f"{n} recorded")
+            if n in live.channels:
+                ax.plot((live.channels[n].t_ns - res.t0_ns) * 1e-9, live.channels[n].values, lw=0.8, ls="--",
+                        label=f"{n} live")
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("hub torque, N m")
+    axes[1].set_ylabel("speed, rad/s")
+    axes[1].set_xlabel("time since the first input, s")
+    fig.suptitle(f"{res.path.name}: live node vs recorded ({'PASS' if res.ok else 'FAIL'})")
+    fig.tight_layout()
+    f = d / f"{res.path.name.removesuffix('.mcap')}_live_overlay.png"
+    fig.savefig(f, dpi=110)
+    plt.close(fig)
+    return f
+
+
+__all__ = ["LiveError", "record", "live_replay", "live_report", "live_plot", "BagTopicMissingError"]

@@ -1,0 +1,294 @@
+"""Simulation side of the bags: the snap-start manoeuvres, the metadata note, and the
+lock-step replay of recorded inputs through sim_core (no ROS needed).
+
+Lock-step rule (the same as ``sim_core.drive`` and the node's ``lockstep`` mode):
+every input sample takes effect at its timestamp (the simulator is advanced to it
+first, zero-order hold in between); an output stamped t is the state at t.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import subprocess
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from . import topics as T
+from .errors import BagMetadataError
+
+FORMAT = "ros_driveline.bag/1"
+NS = 1_000_000_000
+
+
+@dataclass(frozen=True)
+class Manoeuvre:
+    """The live snap-start convention (docs/HELPERS.md) as a batch recipe.
+
+    Idle start (engine ``idle_rpm``, first gear, pedal down); at t = 0 throttle 1 with
+    the engine-management launch limiter at ``launch_speed_rpm`` so the engine settles;
+    at ``release_s`` the pedal steps to 0 (released) and the run goes on ``hold_s``.
+    ``clamp_ramp_s`` None = the parameter set's own release rate limit (nominal
+    0.1 s); otherwise ``clutch.release.rate_limit_n_per_s`` is overridden with
+    ``max_clamp_load_n / clamp_ramp_s`` (derived from the current parameters at every
+    replay, so a recalibrated clamp load keeps the ramp duration).
+    """
+
+    name: str
+    description: str = ""
+    release_s: float = 2.0
+    hold_s: float = 5.0
+    throttle: float = 1.0
+    launch_speed_rpm: float = 2400.0
+    idle_rpm: float = 800.0
+    gear: str = "first"
+    clamp_ramp_s: float | None = None
+    input_rate_hz: float = 1000.0
+    output_rate_hz: float = 1000.0
+
+    @property
+    def duration_s(self) -> float:
+        return self.release_s + self.hold_s
+
+    def input_samples(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        n = int(round(self.duration_s * self.input_rate_hz))
+        t_ns = np.array([round(k * NS / self.input_rate_hz) for k in range(n)], dtype=np.int64)
+        release_ns = round(self.release_s * NS)
+        pedal = np.where(t_ns < release_ns, 1.0, 0.0)
+        return t_ns, pedal, np.full(n, float(self.throttle))
+
+    def output_times_ns(self) -> np.ndarray:
+        n = int(round(self.duration_s * self.output_rate_hz))
+        return np.array([round(k * NS / self.output_rate_hz) for k in range(n + 1)], dtype=np.int64)
+
+
+REFERENCE = {
+    "snap_start_nominal": Manoeuvre(
+        "snap_start_nominal",
+        "nominal snap-start: 2 s at full throttle against the 2400 r/min launch limiter, pedal "
+        "released at 2 s; the release system's own rate limit gives the 0.1 s clamp ramp"),
+    "snap_start_ramp_0p05s": Manoeuvre(
+        "snap_start_ramp_0p05s", "snap-start with a 0.05 s clamp-load ramp (faster release)", clamp_ramp_s=0.05),
+    "snap_start_ramp_0p2s": Manoeuvre(
+        "snap_start_ramp_0p2s", "snap-start with a 0.2 s clamp-load ramp (slower release)", clamp_ramp_s=0.2),
+}
+
+
+# -- parameters and provenance ----------------------------------------------------------------
+def params_sha256(params) -> str:
+    from sim_core.params import to_dict
+
+    text = json.dumps(to_dict(params), sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def params_source_label(params) -> str:
+    from sim_core import reference_vehicle_path
+
+    try:
+        if Path(params.source).resolve() == reference_vehicle_path().resolve():
+            return "builtin:reference_vehicle"
+    except OSError:
+        pass
+    return str(Path(params.source).resolve())
+
+
+def ramp_overrides(manoeuvre_clamp_ramp_s: float | None, params) -> dict[str, float]:
+    if manoeuvre_clamp_ramp_s is None:
+        return {}
+    return {"clutch.release.rate_limit_n_per_s": params.clutch.max_clamp_load_n / manoeuvre_clamp_ramp_s}
+
+
+def load_base_params(source: str, params_file: str | None = None):
+    """The parameter set to replay with: --params FILE wins, else the recorded source."""
+    from sim_core import load_params
+
+    if params_file:
+        return load_params(params_file)
+    if source in ("builtin:reference_vehicle", "", None):
+        return load_params()
+    if not Path(source).exists():
+        raise BagMetadataError(f"the bag was made with parameter file {source!r}, which does not exist here; "
+                               f"give --params FILE or --recorded-params")
+    return load_params(source)
+
+
+def code_version() -> dict[str, Any]:
+    import sim_core
+
+    here = Path(__file__).resolve().parent
+    out: dict[str, Any] = {"sim_core": getattr(sim_core, "__version__", "unknown")}
+    try:
+        from importlib.metadata import version
+
+        out["ros_driveline"] = version("ros_driveline")
+    except Exception:  # noqa: BLE001
+        out["ros_driveline"] = "unknown"
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True,
+                                timeout=5, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "sim_core"], cwd=here.parents[1],
+                               capture_output=True, text=True, timeout=5, check=True).stdout.strip()
+        out["git_commit"] = commit
+        out["sim_core_dirty"] = bool(dirty)
+    except (OSError, subprocess.SubprocessError):
+        out["git_commit"] = "unknown"
+    return out
+
+
+def build_metadata(*, source: str, params, base_source: str, overrides: Mapping[str, Any],
+                   manoeuvre: Manoeuvre | None, initial: dict, governor_speed_rpm: float | None,
+                   time_origin_ns: int, step_s: float, extra: dict | None = None) -> dict:
+    from sim_core.params import to_dict
+
+    meta = {
+        "format": FORMAT,
+        "source": source,  # make | record | live-replay | mcap_ros2 ...
+        "scenario": asdict(manoeuvre) if manoeuvre is not None else None,
+        "params": {
+            "name": params.name,
+            "source": base_source,
+            "overrides": dict(overrides),
+            "sha256": params_sha256(params),
+            "set": to_dict(params),
+        },
+        "code": code_version(),
+        "sim": {
+            "step_s": step_s,
+            "initial": initial,
+            "governor_speed_rpm": governor_speed_rpm,
+            "time_origin_ns": int(time_origin_ns),
+            "lockstep_rule": "inputs take effect at their log time (zero-order hold); output at t = state at t",
+        },
+        "topics": {name: typ for name, typ in T.ALL_TOPICS.items()},
+    }
+    if extra:
+        meta.update(extra)
+    return meta
+
+
+@dataclass
+class ReplaySetup:
+    """Everything needed to replay a bag's inputs: parameters, initial state, limiter."""
+
+    params: Any
+    initial: Any
+    governor_speed_rpm: float | None
+    step_s: float
+    origin_ns: int
+    notes: list[str] = field(default_factory=list)
+    recorded_sha256: str | None = None
+    overrides: dict = field(default_factory=dict)
+
+
+def replay_setup(rec, *, params_file: str | None = None, cli_overrides: Mapping[str, Any] | None = None,
+                 recorded_params: bool = False) -> ReplaySetup:
+    """Parameters for replaying a recording through the *current* sim_core.
+
+    Default: the current version of the recorded parameter source (built-in reference
+    vehicle or file) with the recorded overrides, the manoeuvre's derived clamp-ramp
+    override, then ``cli_overrides`` on top. ``recorded_params`` replays with the exact
+    parameter set stored in the bag (isolates code changes from parameter changes).
+    """
+    from sim_core import STEP_S, InitialCondition
+    from sim_core.params import ParameterError, from_dict
+
+    meta = rec.metadata
+    notes: list[str] = []
+    cli_overrides = dict(cli_overrides or {})
+    if meta is None:
+        notes.append("bag has no metadata note: assuming the built-in reference vehicle, idle start at "
+                     "800 r/min in first gear, launch limiter 2400 r/min, t = 0 at the first message")
+        from sim_core import load_params
+
+        params = load_params(params_file, cli_overrides) if (params_file or cli_overrides) else load_params()
+        return ReplaySetup(params, InitialCondition(engine_speed_rpm=800.0), 2400.0, STEP_S, rec.start_ns,
+                           notes, None, cli_overrides)
+    try:
+        pm = meta["params"]
+        sim = meta["sim"]
+        init = dict(sim["initial"])
+        initial = InitialCondition(**init)
+        governor = sim.get("governor_speed_rpm")
+        step_s = float(sim.get("step_s", STEP_S))
+        origin = int(sim.get("time_origin_ns", rec.start_ns))
+        scen = meta.get("scenario") or {}
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BagMetadataError(f"{rec.path}: metadata note is incomplete or malformed: {exc!r}") from None
+    try:
+        if recorded_params:
+            if params_file:
+                raise BagMetadataError("--recorded-params and --params exclude each other")
+            params = from_dict(pm["set"], source=f"{rec.path} (recorded parameter set)")
+            if cli_overrides:
+                params = params.replace(cli_overrides)
+            overrides = cli_overrides
+            notes.append("replaying with the parameter set stored in the bag (--recorded-params)")
+        else:
+            base = load_base_params(pm.get("source", "builtin:reference_vehicle"), params_file)
+            overrides = dict(pm.get("overrides") or {})
+            # the derived ramp override follows the *current* clamp load
+            with_user = base.replace(overrides) if overrides else base
+            overrides.update(ramp_overrides(scen.get("clamp_ramp_s"), with_user))
+            overrides.update(cli_overrides)
+            params = base.replace(overrides) if overrides else base
+    except ParameterError as exc:
+        raise BagMetadataError(f"{rec.path}: cannot rebuild the replay parameter set: {exc}") from None
+    return ReplaySetup(params, initial, governor, step_s, origin, notes, pm.get("sha256"), overrides)
+
+
+# -- lock-step simulation ---------------------------------------------------------------------
+def lockstep(params, initial, governor_speed_rpm, t_in_ns: np.ndarray, pedal: np.ndarray,
+             throttle: np.ndarray, t_out_ns: np.ndarray, origin_ns: int = 0, step_s: float | None = None,
+             on_output=None) -> dict[str, np.ndarray]:
+    """Drive a fresh Simulator with the inputs and sample outputs at ``t_out_ns``.
+
+    Returns output channels (names as :func:`io.output_channel_names`) at the sorted
+    unique output times; ``on_output(t_ns, Outputs)`` is called for each (bag writing).
+    """
+    from sim_core import INERTIAS, STEP_S, Simulator
+
+    sim = Simulator(params, initial, governor_speed_rpm=governor_speed_rpm,
+                    step_s=step_s if step_s is not None else STEP_S)
+    t_out = np.unique(np.asarray(t_out_ns, dtype=np.int64))
+    n_out = len(t_out)
+    nj = len(INERTIAS)
+    wl = np.empty((n_out, 2))
+    wr = np.empty((n_out, 2))
+    pos = np.empty((n_out, nj))
+    vel = np.empty((n_out, nj))
+    eff = np.empty((n_out, nj))
+    i, n_in = 0, len(t_in_ns)
+    for k, t_ns in enumerate(t_out):
+        while i < n_in and t_in_ns[i] <= t_ns:
+            ti = (int(t_in_ns[i]) - origin_ns) / NS
+            if ti > sim.time_s:
+                sim.advance_to(ti)
+            sim.set_inputs(clutch_pedal=float(pedal[i]), throttle=float(throttle[i]))
+            i += 1
+        to = (int(t_ns) - origin_ns) / NS
+        out = sim.advance_to(to) if to > sim.time_s else sim.output()
+        wl[k] = out.driveshaft_torque_lh_nm, out.tyre_force_lh_n
+        wr[k] = out.driveshaft_torque_rh_nm, out.tyre_force_rh_n
+        pos[k] = out.angle_rad
+        vel[k] = out.speed_rad_s
+        eff[k] = out.net_torque_nm
+        if on_output is not None:
+            on_output(int(t_ns), out)
+    ch = {
+        "t_ns": t_out,
+        f"{T.WHEEL_LEFT}.torque.y": wl[:, 0], f"{T.WHEEL_RIGHT}.torque.y": wr[:, 0],
+        f"{T.WHEEL_LEFT}.force.x": wl[:, 1], f"{T.WHEEL_RIGHT}.force.x": wr[:, 1],
+    }
+    for j, name in enumerate(INERTIAS):
+        ch[f"{T.JOINT_STATES}.position.{name}"] = pos[:, j]
+        ch[f"{T.JOINT_STATES}.velocity.{name}"] = vel[:, j]
+        ch[f"{T.JOINT_STATES}.effort.{name}"] = eff[:, j]
+    return ch
+
+
+def rpm(rad_s: float) -> float:
+    return rad_s * 60.0 / (2.0 * math.pi)
