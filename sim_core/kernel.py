@@ -400,12 +400,11 @@ def advance(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row):
         for i in range(nx):
             xt[i] = x[i] + h * k3[i]
         deriv(xt, k4, F, throttle, p, scratch_t, scratch_aux)
-        finite = True
+        total = 0.0
         for i in range(nx):
             x[i] += sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-            if not np.isfinite(x[i]):
-                finite = False
-        if not finite:
+            total += x[i]
+        if not np.isfinite(total):  # any NaN/inf in the state makes the sum non-finite
             z[Z_DIVERGED] = 1.0
             return s + 1
 

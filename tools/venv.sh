@@ -1,0 +1,24 @@
+# Sourced by demo.sh and test.sh: create .venv on first use and install the project.
+# Re-installs when pyproject.toml changed since the last install.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${DRIVELINE_VENV:-$ROOT/.venv}"
+PY="${PYTHON:-python3}"
+if [ ! -x "$VENV/bin/python" ]; then
+  echo ">> creating virtual environment $VENV" >&2
+  "$PY" -m venv "$VENV"
+  "$VENV/bin/python" -m pip install -q --upgrade pip >&2
+fi
+STAMP="$VENV/.installed-$(sha1sum "$ROOT/pyproject.toml" | cut -c1-12)-${1:-run}"
+if [ ! -f "$STAMP" ]; then
+  echo ">> installing ros-driveline and its dependencies into $VENV (first run takes about a minute)" >&2
+  if [ "${1:-run}" = test ]; then
+    "$VENV/bin/python" -m pip install -q -e "$ROOT[test]" >&2
+  else
+    "$VENV/bin/python" -m pip install -q -e "$ROOT" >&2
+  fi
+  touch "$STAMP"
+fi
+# DDS discovery stays on this machine for anything started from here.
+export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+export PATH="$VENV/bin:$PATH"
