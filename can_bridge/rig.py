@@ -23,9 +23,21 @@ from .dbc import SIM_NODE, Database, FrameError
 SIDES = ("LH", "RH")
 
 
+class BusOpenError(RuntimeError):
+    """The bus could not be opened (server not running, no vcan0, ...)."""
+
+
 def open_bus(interface: str, channel: str) -> can.BusABC:
     kw = {"receive_own_messages": False} if interface == "virtual" else {}
-    return can.Bus(interface=interface, channel=channel, **kw)
+    try:
+        return can.Bus(interface=interface, channel=channel, **kw)
+    except Exception as exc:
+        hint = ""
+        if interface == "remote":
+            hint = " (is a python-can-remote server running there? see docs/can.md)"
+        elif interface == "socketcan":
+            hint = " (does this machine have that SocketCAN interface? see docs/can.md for vcan set-up)"
+        raise BusOpenError(f"cannot open {interface} {channel}: {type(exc).__name__}: {exc}{hint}") from None
 
 
 @dataclass
@@ -205,7 +217,11 @@ def run_snap_start(args: argparse.Namespace) -> int:
     """``rig snap-start --via can``: args needs interface, channel, json; optional dbc,
     hold, after, throttle, record (sent pedal frames -> .log/.asc/.blf), listen."""
     db = Database(_g(args, "dbc", None))
-    bus = open_bus(args.interface, args.channel)
+    try:
+        bus = open_bus(args.interface, args.channel)
+    except BusOpenError as exc:
+        print(f"rig snap-start: error: {exc}", file=sys.stderr)
+        return 2
     stop = threading.Event()
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
@@ -252,7 +268,11 @@ def run_listen(args: argparse.Namespace) -> int:
     """``rig listen --via can``: decode WFT frames until --duration or Ctrl-C, print the
     peak table; optional record FILE saves every received frame (.log/.asc/.blf)."""
     db = Database(_g(args, "dbc", None))
-    bus = open_bus(args.interface, args.channel)
+    try:
+        bus = open_bus(args.interface, args.channel)
+    except BusOpenError as exc:
+        print(f"rig listen: error: {exc}", file=sys.stderr)
+        return 2
     rec = _recorder(_g(args, "record", None))
     listener = Listener(bus, db, recorder=rec)
     stop = threading.Event()

@@ -1,0 +1,240 @@
+"""Record and replay standard CAN logs (candump ``.log``, Vector ``.asc``, ``.blf``)
+with python-can's readers and writers; the format follows the file suffix.
+
+    driveline can-log record --interface remote --channel ws://127.0.0.1:54701/ --out run.blf --duration 10
+    driveline can-log replay --interface remote --channel ws://127.0.0.1:54701/ bags/snap_start_pedals.log
+    driveline can-log info bags/snap_start_pedals.log
+    (also: python -m can_bridge.log record|replay|info ...)
+
+Replay keeps the recorded spacing of the frames (real time, or scaled by --speed)
+and sends fresh frames (new time stamps), so the bridge's checks see them as live.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Iterable
+
+import can
+import numpy as np
+
+SUFFIXES = (".log", ".asc", ".blf")
+
+
+def _check_suffix(path: str) -> None:
+    if Path(path).suffix.lower() not in SUFFIXES:
+        raise ValueError(f"{path}: unsupported log format (use one of {', '.join(SUFFIXES)})")
+
+
+def read_log(path: str) -> list[can.Message]:
+    """Every frame of a log file, in file order."""
+    _check_suffix(path)
+    if not Path(path).is_file():
+        raise FileNotFoundError(path)
+    with can.LogReader(path) as reader:
+        return list(reader)
+
+
+def write_log(path: str, messages: Iterable[can.Message]) -> int:
+    _check_suffix(path)
+    n = 0
+    with can.Logger(path) as writer:
+        for m in messages:
+            writer.on_message_received(m)
+            n += 1
+    return n
+
+
+def record(bus: can.BusABC, path: str, *, duration_s: float | None = None, ids: set[int] | None = None,
+           stop: threading.Event | None = None, max_frames: int | None = None) -> int:
+    """Write received frames (optionally only ``ids``) to ``path`` until duration / stop."""
+    _check_suffix(path)
+    stop = stop or threading.Event()
+    t_end = None if duration_s is None else time.monotonic() + duration_s
+    n = 0
+    with can.Logger(path) as writer:
+        while not stop.is_set():
+            if t_end is not None and time.monotonic() >= t_end:
+                break
+            msg = bus.recv(timeout=0.05)
+            if msg is None or (ids is not None and msg.arbitration_id not in ids):
+                continue
+            writer.on_message_received(msg)
+            n += 1
+            if max_frames is not None and n >= max_frames:
+                break
+    return n
+
+
+def replay(bus: can.BusABC, messages: list[can.Message], *, speed: float = 1.0, ids: set[int] | None = None,
+           stop: threading.Event | None = None, on_sent=None) -> int:
+    """Send frames keeping their recorded spacing (divided by ``speed``)."""
+    if not speed > 0:
+        raise ValueError("speed must be > 0")
+    msgs = [m for m in messages if ids is None or m.arbitration_id in ids]
+    if not msgs:
+        return 0
+    ts0 = msgs[0].timestamp
+    t0 = time.monotonic()
+    n = 0
+    for m in msgs:
+        if stop is not None and stop.is_set():
+            break
+        delay = t0 + (m.timestamp - ts0) / speed - time.monotonic()
+        if delay > 0:
+            time.sleep(delay)
+        fresh = can.Message(arbitration_id=m.arbitration_id, is_extended_id=m.is_extended_id,
+                            is_remote_frame=m.is_remote_frame, is_error_frame=m.is_error_frame,
+                            is_fd=m.is_fd, bitrate_switch=m.bitrate_switch, dlc=m.dlc, data=bytes(m.data),
+                            timestamp=time.time())
+        bus.send(fresh)
+        n += 1
+        if on_sent is not None:
+            on_sent(fresh, time.monotonic())
+    return n
+
+
+def pedal_history(messages: list[can.Message], dbc: str | None = None):
+    """The driver inputs in a log as a sim_core InputHistory (time from the first frame);
+    frames failing the CRC / length / range checks are skipped."""
+    from sim_core import InputHistory
+
+    from .bridge import PEDAL_FRAME
+    from .dbc import Database, FrameError
+
+    f = Database(dbc).frame(PEDAL_FRAME)
+    t, p, thr = [], [], []
+    t0 = None
+    for m in messages:
+        if m.arbitration_id != f.frame_id or m.is_error_frame or m.is_remote_frame:
+            continue
+        try:
+            v = f.check_and_decode(bytes(m.data))
+        except FrameError:
+            continue
+        t0 = m.timestamp if t0 is None else t0
+        t.append(m.timestamp - t0)
+        p.append(v["VEH_ClutchPedal"] / 100.0)
+        thr.append(v["VEH_AccelPedal"] / 100.0)
+    return InputHistory(np.array(t), np.array(p), np.array(thr))
+
+
+def info(messages: list[can.Message]) -> dict:
+    ids: dict[str, int] = {}
+    for m in messages:
+        k = f"0x{m.arbitration_id:X}"
+        ids[k] = ids.get(k, 0) + 1
+    span = messages[-1].timestamp - messages[0].timestamp if messages else 0.0
+    return {"frames": len(messages), "duration_s": span, "frames_per_id": ids}
+
+
+def _ids(text: str | None) -> set[int] | None:
+    if not text:
+        return None
+    try:
+        return {int(x, 0) for x in text.split(",") if x.strip()}
+    except ValueError:
+        raise ValueError(f"--ids: comma-separated ids like 0x100,0x300, got {text!r}") from None
+
+
+def add_parsers(sub: argparse._SubParsersAction) -> None:
+    from .cli import add_bus_options
+
+    p = sub.add_parser("record", help="record frames from a bus into .log/.asc/.blf")
+    add_bus_options(p)
+    p.add_argument("--out", required=True, metavar="FILE", help="output file; the suffix picks the format")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    p.add_argument("--ids", metavar="ID,...", help="only these ids, e.g. 0x100 (default: all)")
+    p.set_defaults(log_cmd="record")
+    p = sub.add_parser("replay", help="replay a .log/.asc/.blf file onto a bus in real time")
+    add_bus_options(p)
+    p.add_argument("file")
+    p.add_argument("--speed", type=float, default=1.0, help="time scale (default: %(default)s = real time)")
+    p.add_argument("--ids", metavar="ID,...", help="only these ids (default: all)")
+    p.set_defaults(log_cmd="replay")
+    p = sub.add_parser("info", help="frames per id and duration of a log file")
+    p.add_argument("file")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(log_cmd="info")
+
+
+def run(args: argparse.Namespace) -> int:
+    from .rig import open_bus
+
+    if args.log_cmd == "info":
+        d = info(read_log(args.file))
+        if args.json:
+            print(json.dumps(d, indent=2))
+        else:
+            print(f"{args.file}: {d['frames']} frames over {d['duration_s']:.3f} s; per id: {d['frames_per_id']}")
+        return 0
+    ids = _ids(args.ids)
+    stop = threading.Event()
+    import signal
+
+    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        if args.log_cmd == "replay":
+            msgs = read_log(args.file)
+            bus = open_bus(args.interface, args.channel)
+            try:
+                n = replay(bus, msgs, speed=args.speed, ids=ids, stop=stop)
+            finally:
+                bus.shutdown()
+            print(f"replayed {n} frames from {args.file} onto {args.interface} {args.channel}", file=sys.stderr)
+        else:
+            _check_suffix(args.out)
+            bus = open_bus(args.interface, args.channel)
+            try:
+                n = record(bus, args.out, duration_s=args.duration, ids=ids, stop=stop)
+            finally:
+                bus.shutdown()
+            print(f"recorded {n} frames into {args.out}", file=sys.stderr)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    return 0
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """``driveline can-log record|replay|info``."""
+    p = sub.add_parser("can-log", help="record / replay CAN logs (.log candump, .asc, .blf)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    inner = p.add_subparsers(dest="log_sub", metavar="ACTION")
+    inner.required = True
+    add_parsers(inner)
+
+    def func(args: argparse.Namespace) -> int:
+        from sim_core.cli import CommandError
+
+        from .rig import BusOpenError
+
+        try:
+            return run(args)
+        except (ValueError, BusOpenError) as exc:
+            raise CommandError(str(exc)) from None
+
+    p.set_defaults(func=func)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m can_bridge.log", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="log_sub", required=True)
+    add_parsers(sub)
+    args = p.parse_args(argv)
+    from .rig import BusOpenError
+
+    try:
+        return run(args)
+    except (ValueError, FileNotFoundError, BusOpenError) as exc:
+        print(f"can-log: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
