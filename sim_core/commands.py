@@ -59,10 +59,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     d = out_dir(args)
     files = []
     if d is not None:
-        from .plots import plot_history
+        from .linear import modes
+        from .plots import plot_history, plot_modes
 
         files.append(str(history.write_csv(d / f"{scenario.name}_history.csv")))
         files += [str(f) for f in plot_history(history, d, scenario.name)]
+        files.append(str(plot_modes(modes(params), d)))
     if args.json:
         summary["scenario"] = scenario.name
         summary["targets"] = [c.as_dict() for c in checks]

@@ -26,7 +26,7 @@ def test_simulate_json_shape_and_targets(capsys, tmp_path):
     failed = [t["quantity"] for t in out["targets"] if not t["met"]]
     assert failed == []
     pngs = sorted(p.name for p in tmp_path.glob("*.png"))
-    assert len(pngs) == 4 and (tmp_path / "snap_start_history.csv").stat().st_size > 100_000
+    assert len(pngs) == 5 and "mode_shapes.png" in pngs and (tmp_path / "snap_start_history.csv").stat().st_size > 100_000
 
 
 def test_simulate_text_prints_peak_and_paper_tables(capsys):
