@@ -12,10 +12,11 @@ fi
 STAMP="$VENV/.installed-$(sha1sum "$ROOT/pyproject.toml" | cut -c1-12)-${1:-run}"
 if [ ! -f "$STAMP" ]; then
   echo ">> installing ros-driveline and its dependencies into $VENV (first run takes about a minute)" >&2
-  if [ "${1:-run}" = test ]; then
-    "$VENV/bin/python" -m pip install -q -e "$ROOT[test]" >&2
-  else
-    "$VENV/bin/python" -m pip install -q -e "$ROOT" >&2
+  spec="$ROOT"; [ "${1:-run}" = test ] && spec="$ROOT[test]"
+  if ! "$VENV/bin/python" -m pip install -q -e "$spec" > "$VENV/pip-install.log" 2>&1; then
+    cat "$VENV/pip-install.log" >&2
+    echo "!! pip install failed (log above, also in $VENV/pip-install.log)" >&2
+    exit 1
   fi
   touch "$STAMP"
 fi
