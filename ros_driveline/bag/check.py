@@ -54,10 +54,16 @@ def replay_recording(rec: Recording, setup: ReplaySetup) -> dict[str, np.ndarray
                            f"{_inertias()}: not a recording of this simulator")
     pedal0, thr0 = float(setup.initial.clutch_pedal), float(setup.initial.throttle)
     t_in, pedal, thr = zoh_inputs(rec, pedal0, thr0)
+    early = {n: int(np.sum(c.t_ns < setup.origin_ns)) for n, c in rec.channels.items()}
+    if any(early.values()):
+        # recordings: samples the node stamped before t = 0 (e.g. just before its reset)
+        # describe another run; leave them out of the comparison
+        n = max(early.values())
+        setup.notes.append(f"{n} output samples stamped before the time origin left out")
+        for name, c in list(rec.channels.items()):
+            keep = c.t_ns >= setup.origin_ns
+            rec.channels[name] = type(c)(c.t_ns[keep], c.values[keep])
     times = np.unique(np.concatenate([c.t_ns for c in rec.channels.values()])) if rec.channels else np.array([], np.int64)
-    if len(times) and times[0] < setup.origin_ns:
-        raise BagTypeError(f"{rec.path}: output messages before the recording's time origin "
-                           f"({times[0]} < {setup.origin_ns} ns)")
     out = lockstep(setup.params, setup.initial, setup.governor_speed_rpm, t_in, pedal, thr, times,
                    setup.origin_ns, setup.step_s)
     # back onto each channel's own sample times
@@ -88,9 +94,9 @@ def check_bag(path: str | Path, *, params_file: str | None = None, overrides: Ma
     rep = replay_recording(rec, setup)
     replay_s = time.perf_counter() - t0
     t0 = time.perf_counter()
-    cmp = compare(rec.channels, rep, mode)
+    cmp = compare(rec.channels, rep, mode, origin_ns=setup.origin_ns)
     compare_s = time.perf_counter() - t0
-    sim_s = (max(c.t_ns[-1] for c in rec.channels.values()) - setup.origin_ns) * 1e-9
+    sim_s = (max(int(c.t_ns[-1]) for c in rec.channels.values()) - setup.origin_ns) * 1e-9
     return CheckResult(Path(path), cmp, setup, params_sha256(setup.params), read_s, replay_s, compare_s, sim_s,
                        rec.metadata, rep, rec)
 
@@ -156,15 +162,15 @@ def plot_overlay(res: CheckResult, out_dir: str | Path, label: str = "replay") -
             if name not in rec.channels:
                 continue
             ch = rec.channels[name]
-            ax.plot(ch.t_s - res.setup.origin_ns * 1e-9, ch.values, lw=1.6, alpha=0.6, label=f"{name} recorded")
-            ax.plot(ch.t_s - res.setup.origin_ns * 1e-9, res.replay[name], lw=0.8, ls="--", label=f"{name} {label}")
+            ax.plot((ch.t_ns - res.setup.origin_ns) * 1e-9, ch.values, lw=1.6, alpha=0.6, label=f"{name} recorded")
+            ax.plot((ch.t_ns - res.setup.origin_ns) * 1e-9, res.replay[name], lw=0.8, ls="--", label=f"{name} {label}")
         ax.set_ylabel(unit)
         ax.legend(fontsize=7, loc="best")
         ax.grid(alpha=0.3)
     for name in (f"{T.WHEEL_LEFT}.torque.y", f"{T.WHEEL_RIGHT}.torque.y"):
         if name in rec.channels:
             ch = rec.channels[name]
-            axes[1].plot(ch.t_s - res.setup.origin_ns * 1e-9, res.replay[name] - ch.values, lw=0.8, label=f"{name} error")
+            axes[1].plot((ch.t_ns - res.setup.origin_ns) * 1e-9, res.replay[name] - ch.values, lw=0.8, label=f"{name} error")
     axes[1].set_ylabel("replay - recorded, N m")
     axes[1].legend(fontsize=7)
     axes[1].grid(alpha=0.3)

@@ -50,6 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="call the node's ~/reset first so the recording starts from its initial condition")
     r.add_argument("--wait", type=float, default=10.0, metavar="S", help="how long to wait for the node")
     r.add_argument("--update", action="store_true", help="overwrite an existing bag")
+    r.add_argument("--ready-file", metavar="FILE", help=argparse.SUPPRESS)  # touched once recording (live replay)
+    r.add_argument("--outputs-only", action="store_true", help=argparse.SUPPRESS)  # live replay knows its inputs
     r.add_argument("--json", action="store_true")
     r.set_defaults(func=cmd_record)
 
@@ -173,8 +175,9 @@ def cmd_record(args) -> int:
     if not args.json:
         print(f"recording the node's topics into {args.out} "
               f"({'for %g s' % args.duration if args.duration else 'until Ctrl-C'}) ...", file=sys.stderr)
+    ready = (lambda: Path(args.ready_file).touch()) if args.ready_file else None
     res = record(args.out, duration_s=args.duration, namespace=args.namespace, reset=args.reset,
-                 wait_s=args.wait, update=args.update)
+                 wait_s=args.wait, update=args.update, on_ready=ready, inputs=not args.outputs_only)
     if args.json:
         print_json(res.as_dict())
     else:

@@ -3,7 +3,8 @@
 Each channel is judged against a tolerance of its kind (see :data:`STRICT` and
 :data:`LIVE`; docs/bags.md explains the numbers):
 
-* trace: ``max |replay - recorded| <= trace_rtol * max|recorded| + atol``
+* trace: ``max |replay - recorded| <= trace_rtol * max|recorded| + atol`` (live: the
+  distance outside the recorded trace's min..max within +-``tube_s``)
 * peak: ``|peak_replay - peak_recorded| <= peak_rtol * |peak_recorded| + atol``
   (peak = signed sample of largest magnitude)
 * peak time: ``|t_peak_replay - t_peak_recorded| <= peak_shift_s``; skipped ("flat")
@@ -26,6 +27,7 @@ class Tol:
     peak_shift_s: float
     atol: float
     gate: bool = True  # False: reported, never fails the check
+    tube_s: float = 0.0  # > 0: trace error = distance outside the recorded trace's range within +-tube_s
 
 
 def _kind(channel: str) -> str:
@@ -47,17 +49,19 @@ STRICT = {
     "effort": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=0.01),
 }
 
-# Live replay through the real-time node: inputs arrive with DDS latency and tick
-# jitter (~0.2-1.4 ms, rare outliers of tens of ms), outputs are sampled at the node's
-# tick instants. Peaks must agree within 5 % (the node issue's acceptance figure) and
-# 20 ms; whole traces within 15 % of their range. Net torques (effort) carry modes far
-# above the 500 Hz Nyquist limit of 1 kHz sampling, so sample-by-sample they are not
-# comparable between runs with different sample instants: reported, not gated.
+# Live replay through the real-time node: inputs reach it with DDS latency (median
+# 0.2-0.3 ms, p99 ~1.4 ms, outliers of tens of ms on a loaded machine) and outputs are
+# sampled at its tick instants. Peaks must agree within 5 % (the node issue's acceptance
+# figure) and 20 ms; every trace must stay within 10 % of its range of the "tube" the
+# recorded trace spans over +-20 ms (so a latency below 20 ms is not counted as an
+# amplitude error on the steep rise after the release). Net torques (effort) carry
+# modes far above the 500 Hz Nyquist limit of 1 kHz sampling, so sample by sample they
+# are not comparable between runs with different sample instants: reported, not gated.
 LIVE = {
-    "hub_torque": Tol(trace_rtol=0.15, peak_rtol=0.05, peak_shift_s=0.02, atol=1.0),
-    "tyre_force": Tol(trace_rtol=0.15, peak_rtol=0.05, peak_shift_s=0.02, atol=5.0),
-    "position": Tol(trace_rtol=0.05, peak_rtol=0.05, peak_shift_s=0.02, atol=0.01),
-    "velocity": Tol(trace_rtol=0.15, peak_rtol=0.05, peak_shift_s=0.02, atol=0.5),
+    "hub_torque": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=1.0, tube_s=0.02),
+    "tyre_force": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=5.0, tube_s=0.02),
+    "position": Tol(trace_rtol=0.05, peak_rtol=0.05, peak_shift_s=0.02, atol=0.01, tube_s=0.02),
+    "velocity": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=0.5, tube_s=0.02),
     "effort": Tol(trace_rtol=1.0, peak_rtol=1.0, peak_shift_s=1.0, atol=1.0, gate=False),
 }
 
@@ -97,6 +101,22 @@ class ChannelResult:
         return max(r)
 
 
+def _tube(t: np.ndarray, y: np.ndarray, half_s: float, at: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Min and max of the recorded trace within +-half_s of each time in ``at``
+    (the trace resampled on a uniform grid at its median step)."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+
+    dt = float(np.median(np.diff(t)))
+    if not dt > 0:
+        return np.interp(at, t, y), np.interp(at, t, y)
+    grid = np.arange(t[0], t[-1] + dt / 2, dt)
+    yu = np.interp(grid, t, y)
+    size = 2 * int(np.ceil(half_s / dt)) + 1
+    lo = minimum_filter1d(yu, size, mode="nearest")
+    hi = maximum_filter1d(yu, size, mode="nearest")
+    return np.interp(at, grid, lo), np.interp(at, grid, hi)
+
+
 def _peak(t: np.ndarray, y: np.ndarray) -> tuple[float, float, int]:
     i = int(np.argmax(np.abs(y)))
     return float(y[i]), float(t[i]), i
@@ -111,7 +131,11 @@ def compare_channel(name: str, t_s: np.ndarray, recorded: np.ndarray, replay: np
     else:
         ref_at = np.interp(t_replay_s, t_s, recorded)
     scale = float(np.max(np.abs(recorded))) if len(recorded) else 0.0
-    err = np.abs(replay - ref_at)
+    if tol.tube_s > 0 and len(recorded) > 1:
+        lo, hi = _tube(t_s, recorded, tol.tube_s, t_replay_s)
+        err = np.maximum(0.0, np.maximum(replay - hi, lo - replay))
+    else:
+        err = np.abs(replay - ref_at)
     if len(err) and not np.all(np.isfinite(err)):
         err = np.where(np.isfinite(err), err, np.inf)
     k = int(np.argmax(err)) if len(err) else 0
@@ -164,16 +188,19 @@ class Comparison:
                              for r in self.results}}
 
 
-def compare(recorded: dict, replay: dict, mode: str = "strict", replay_times: dict | None = None) -> Comparison:
-    """``recorded``: channel -> io.Channel; ``replay``: channel -> values (at the
-    recorded times, or at ``replay_times[channel]`` in seconds)."""
+def compare(recorded: dict, replay: dict, mode: str = "strict", replay_times: dict | None = None,
+            origin_ns: int = 0) -> Comparison:
+    """``recorded``: channel -> io.Channel; ``replay``: channel -> values, at the
+    recorded times, or at ``replay_times[channel]`` (s since the origin). Times are
+    reported relative to ``origin_ns`` (the recording's t = 0)."""
     tols = TOLERANCES[mode]
     results = []
     for name, ch in recorded.items():
         if name not in replay:
             continue
-        t_rep = None if replay_times is None else replay_times[name]
-        results.append(compare_channel(name, ch.t_s, ch.values, np.asarray(replay[name]), tols[_kind(name)], t_rep))
+        t_rep = None if replay_times is None else np.asarray(replay_times[name])
+        results.append(compare_channel(name, (ch.t_ns - origin_ns) * 1e-9, ch.values, np.asarray(replay[name]),
+                                       tols[_kind(name)], t_rep))
     return Comparison(mode, results)
 
 
@@ -189,11 +216,17 @@ def report_text(cmp: Comparison, verbose: bool = False) -> str:
         verdict = "ok" if not r.failures else ("FAIL" if r.gate else "(not gated)")
         lines.append(f"{r.channel:<34} {r.max_abs_error:>10.4g} {r.allowed_error:>10.4g} {r.peak_recorded:>11.5g} "
                      f"{r.peak_replay:>11.5g} {r.peak_error:>9.3g} {r.allowed_peak_error:>9.3g} {shift:>9}  {verdict}")
-    hidden = len(cmp.results) - len(shown)
-    if hidden:
-        worst = max((r for r in cmp.results if r not in shown), key=lambda r: r.worst_ratio)
-        lines.append(f"... {hidden} more channels within tolerance (worst: {worst.channel} at "
-                     f"{worst.worst_ratio:.2g} of its allowance; --verbose lists all)")
+    rest = [r for r in cmp.results if r not in shown]
+    if rest:
+        gated = [r for r in rest if r.gate]
+        ungated = len(rest) - len(gated)
+        text = f"... {len(rest)} more channels within tolerance"
+        if gated:
+            worst = max(gated, key=lambda r: r.worst_ratio)
+            text += f" (worst: {worst.channel} at {worst.worst_ratio:.2g} of its allowance)"
+        if ungated:
+            text += f"; {ungated} reported only (not gated)"
+        lines.append(text + "; --verbose lists all")
     for r in cmp.failed:
         for f in r.failures:
             lines.append(f"  {r.channel}: {f}")

@@ -87,6 +87,14 @@ class _Ros:
         except Exception:  # noqa: BLE001
             pass
 
+    def _wait(self, fut, timeout_s: float) -> None:
+        if self._thread is None:  # nobody spins: do it here
+            self.executor.spin_until_future_complete(fut, timeout_sec=timeout_s)
+            return
+        end = time.monotonic() + timeout_s
+        while not fut.done() and time.monotonic() < end:
+            time.sleep(0.002)
+
     def call_reset(self, timeout_s: float = 3.0, node_name: str = NODE_NAME) -> tuple[bool, str]:
         from std_srvs.srv import Trigger
 
@@ -95,9 +103,7 @@ class _Ros:
             if not cli.wait_for_service(timeout_sec=timeout_s):
                 return False, f"service {self.node.get_namespace().rstrip('/')}/{node_name}/reset not available"
             fut = cli.call_async(Trigger.Request())
-            end = time.monotonic() + timeout_s
-            while not fut.done() and time.monotonic() < end:
-                time.sleep(0.005)
+            self._wait(fut, timeout_s)
             if not fut.done():
                 return False, "reset service did not answer"
             r = fut.result()
@@ -114,9 +120,7 @@ class _Ros:
             if not cli.wait_for_service(timeout_sec=timeout_s):
                 return None
             fut = cli.call_async(GetParameters.Request(names=names))
-            end = time.monotonic() + timeout_s
-            while not fut.done() and time.monotonic() < end:
-                time.sleep(0.005)
+            self._wait(fut, timeout_s)
             if not fut.done():
                 return None
             out = {}
@@ -238,7 +242,7 @@ class RecordResult:
 
 def record(out: str | Path, *, duration_s: float | None = None, namespace: str = "", reset: bool = False,
            wait_s: float = 10.0, update: bool = False, stop: threading.Event | None = None,
-           on_ready: Callable[[], None] | None = None) -> RecordResult:
+           on_ready: Callable[[], None] | None = None, inputs: bool = True) -> RecordResult:
     """Subscribe to the node's topics and write every message to a bag (what
     ``ros2 bag record`` of these topics gives, plus the metadata note).
 
@@ -255,16 +259,18 @@ def record(out: str | Path, *, duration_s: float | None = None, namespace: str =
     writer = None
     try:
         sink = _Sink()
-        names = [*T.INPUT_TOPICS, *T.OUTPUT_TOPICS, T.DIAGNOSTICS]
+        names = [*(T.INPUT_TOPICS if inputs else ()), *T.OUTPUT_TOPICS, T.DIAGNOSTICS]
         _subscribe(ros, sink, names)
         ros.start()
         _wait_for_outputs(sink, wait_s, f"/{T.absolute(T.WHEEL_LEFT, namespace).lstrip('/')}")
         node_params = ros.get_node_parameters(["vehicle_params_file", "initial_engine_speed_rpm",
                                                "launch_speed_rpm", "pacing", "publish_rate_hz"])
+        # the node's epoch after a reset is its first tick after the request: take the
+        # request time as t = 0 (at most one tick early)
+        t_origin = time.time_ns()
         reset_result = ros.call_reset() if reset else None
         if reset and not reset_result[0]:
             raise LiveError(f"--reset: {reset_result[1]}")
-        t_origin = time.time_ns()
         pfile = (node_params or {}).get("vehicle_params_file") or None
         try:
             params = load_params(pfile)
@@ -341,88 +347,147 @@ class LiveResult:
 
 
 def live_replay(bag: str | Path, *, namespace: str = "", reset: bool = True, wait_s: float = 10.0,
-                lead_s: float = 0.3, tail_s: float = 0.2, out: str | Path | None = None,
+                lead_s: float = 0.02, tail_s: float = 0.2, out: str | Path | None = None,
                 update: bool = False) -> LiveResult:
     """Publish the bag's recorded inputs in real time to a running node, record its
     answers and compare them with the recorded outputs (LIVE tolerances).
 
+    The answers are recorded by a child process (``bag record``), so this process
+    does nothing but publish on time (one Python thread receiving 3 kHz of outputs
+    while publishing 2 kHz of inputs made the publishing late by up to tens of ms).
     Live outputs are put on the recorded time axis by their header stamps: the node
     stamps each output with sim epoch + simulated time on its clock (wall), so
     ``stamp - t0`` (t0 = wall time the first input was published) is the time since the
-    manoeuvre started. With ``reset`` the node's ~/reset service is called first so it
-    starts from its initial condition, as the recording did.
+    manoeuvre started. With ``reset`` the recorder calls the node's ~/reset service
+    first so it starts from its initial condition, as the recording did.
     """
+    import subprocess
+    import sys
+    import tempfile
+
     rec = read_bag(bag, namespace="")
     rec.require([*T.INPUT_TOPICS, *T.OUTPUT_TOPICS])
     origin = rec.origin_ns
     t_in, pedal, thr = zoh_inputs(rec)
     rel_in = (t_in - origin) * 1e-9
-    end_rel = max(c.t_ns[-1] for c in rec.channels.values()) * 1e-9 - origin * 1e-9
-    ros = _Ros("driveline_bag_player", namespace)
+    end_rel = (max(int(c.t_ns[-1]) for c in rec.channels.values()) - origin) * 1e-9
+    if out is not None and Path(out).exists() and not update:
+        from .errors import BagExistsError
+
+        raise BagExistsError(f"{out}: exists already")
     wall0 = time.monotonic()
+    tmp = Path(tempfile.mkdtemp(prefix="driveline_live_"))
+    live_bag = tmp / "live"
+    ready = tmp / "ready"
+    record_s = lead_s + end_rel + tail_s + 1.0
+    _localhost_only()
+    cmd = [sys.executable, "-m", "ros_driveline.bag", "record", str(live_bag), "--namespace", namespace,
+           "--wait", str(wait_s), "--duration", str(record_s), "--ready-file", str(ready), "--outputs-only"]
+    # the recorder yields the CPU to the node and to this publisher (2-core machines)
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: os.nice(5))
+    ros = None
+    notes: list[str] = []
     try:
+        ros = _Ros("driveline_bag_player", namespace)
         cls = _msg_classes()
-        sink = _Sink()
-        _subscribe(ros, sink, [*T.OUTPUT_TOPICS, T.DIAGNOSTICS])
         pubs = {n: ros.node.create_publisher(cls[T.FLOAT64], n, _reliable_qos(100)) for n in T.INPUT_TOPICS}
-        ros.start()
-        _wait_for_outputs(sink, wait_s, f"/{T.absolute(T.WHEEL_LEFT, namespace).lstrip('/')}")
-        end = time.monotonic() + wait_s
+        end = time.monotonic() + wait_s + 10.0
+        while not ready.exists():
+            if child.poll() is not None:
+                _, err = child.communicate()
+                raise LiveError(f"recorder failed: {err.strip().splitlines()[-1] if err.strip() else child.returncode}")
+            if time.monotonic() > end:
+                raise LiveError("recorder did not get ready")
+            time.sleep(0.01)
         while any(p.get_subscription_count() < 1 for p in pubs.values()):
             if time.monotonic() > end:
                 raise LiveError("the node does not subscribe to clutch_pedal / throttle in this namespace")
-            time.sleep(0.02)
-        reset_result = ros.call_reset() if reset else None
-        notes = []
-        if reset and not reset_result[0]:
-            raise LiveError(f"node reset failed: {reset_result[1]} (use --no-reset to replay from its current state)")
-        with sink.lock:
-            sink.rows.clear()
+            time.sleep(0.01)
+        # reset here, right before the first input, so the node starts from its initial
+        # condition as the recording did (the recorder is already listening)
+        reset_ns = time.time_ns()
+        reset_result = None
+        if reset:
+            reset_result = ros.call_reset()
+            if not reset_result[0]:
+                raise LiveError(f"node reset failed: {reset_result[1]} (--no-reset replays from its current state)")
         msg = cls[T.FLOAT64]()
         # t0: wall time of the first input, on the clock the node stamps with
         start_mono = time.monotonic() + lead_s
         t0_ns = time.time_ns() + int(lead_s * 1e9)
         late, max_late = 0, 0.0
-        sent_rows: dict[str, list[tuple[int, bytes]]] = {n: [] for n in T.INPUT_TOPICS}
-        from rclpy.serialization import serialize_message
-
+        changes = np.flatnonzero((np.diff(pedal, prepend=np.nan) != 0) | (np.diff(thr, prepend=np.nan) != 0))
+        change_late = []
+        sent_ns = np.zeros(len(rel_in), dtype=np.int64)
         for k in range(len(rel_in)):
             due = start_mono + rel_in[k]
             delay = due - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
-            else:
-                lateness = -delay * 1e3
-                max_late = max(max_late, lateness)
-                if lateness > 1.0:
-                    late += 1
-            wall = time.time_ns()
+                delay = due - time.monotonic()
+            lateness = max(0.0, -delay) * 1e3
+            max_late = max(max_late, lateness)
+            if lateness > 1.0:
+                late += 1
+            sent_ns[k] = time.time_ns()
             for name, v in ((T.CLUTCH_PEDAL, pedal[k]), (T.THROTTLE, thr[k])):
                 msg.data = float(v)
                 pubs[name].publish(msg)
-                if out is not None:
-                    sent_rows[name].append((wall, serialize_message(msg)))
-        # let the tail of the answer arrive
-        remaining = start_mono + end_rel + tail_s - time.monotonic()
-        if remaining > 0:
-            time.sleep(remaining)
-        time.sleep(0.05)
-        with sink.lock:
-            rows = {n: list(v) for n, v in sink.rows.items()}
+            if k in changes:
+                change_late.append(lateness)
+        try:
+            _, err = child.communicate(timeout=record_s + wait_s + 15.0)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.communicate()
+            raise LiveError("recorder did not finish") from None
+        if child.returncode != 0:
+            raise LiveError(f"recorder failed: {err.strip().splitlines()[-1] if err.strip() else child.returncode}")
     finally:
-        ros.close()
+        if child.poll() is None:
+            child.terminate()
+            try:
+                child.wait(timeout=5)
+            except subprocess.TimeoutExpired:
+                child.kill()
+        if ros is not None:
+            ros.close()
     wall_s = time.monotonic() - wall0
 
-    live = _recording_from_rows(rows, Path(str(bag)))
+    live = read_bag(live_bag)
     if not live.channels:
         raise LiveError("the node sent no outputs during the live replay")
+    epoch_ns = reset_ns if reset else t0_ns
+    pos_key = f"{T.JOINT_STATES}.position.J1"
+    if reset and pos_key in live.channels:
+        # the node's new epoch: its first output after the reset (angles back at 0); what
+        # it published before that belongs to the previous run
+        pc = live.channels[pos_key]
+        jumps = np.flatnonzero(np.diff(pc.values) < -1.0)
+        jumps = jumps[pc.t_ns[jumps + 1] <= t0_ns]
+        if len(jumps):
+            epoch_ns = int(pc.t_ns[jumps[-1] + 1])
+    for name, c in list(live.channels.items()):
+        keep = c.t_ns >= epoch_ns
+        live.channels[name] = Channel(c.t_ns[keep], c.values[keep])
+    if change_late:
+        notes.append(f"publisher lateness at the {len(change_late)} input changes: max {max(change_late):.2f} ms "
+                     f"(the live time axis is re-aligned at each change)")
     # the stamps are on the node's clock: check that it is the wall clock we scheduled on
     first = live.stamps[T.WHEEL_LEFT][0]
-    first_recv = rows[T.WHEEL_LEFT][0][0] if rows.get(T.WHEEL_LEFT) else first
+    first_recv = live.log_times[T.WHEEL_LEFT][0]
     use_stamps = abs(first - first_recv) < 1e9
     if not use_stamps:
         notes.append("node stamps are not on the wall clock: using receive times instead")
-    # put the live samples on the recorded time axis, inside the recorded window
+    # Put the live samples on the recorded time axis, inside the recorded window. The
+    # inputs are held between samples, so only their changes matter: when the OS ran
+    # this publisher late at a change (a loaded 2-core machine: up to ~0.1 s seen), the
+    # node answered that much later. The axis is re-aligned at every change by its
+    # measured lateness, so the comparison judges the node, not the publisher's luck.
+    ch_sched = rel_in[changes]
+    ch_delay = (sent_ns[changes] - t0_ns) * 1e-9 - ch_sched
+    ch_sent = ch_sched + ch_delay
     live_vals, live_times = {}, {}
     for name, ch in live.channels.items():
         if name not in rec.channels:
@@ -430,39 +495,69 @@ def live_replay(bag: str | Path, *, namespace: str = "", reset: bool = True, wai
         topic = name.rsplit(".", 2)[0]
         t_live = ch.t_ns if use_stamps else live.log_times.get(topic, ch.t_ns)
         rel = (t_live - t0_ns) * 1e-9
+        seg = np.searchsorted(ch_sent, rel, side="right") - 1
+        rel = rel - np.where(seg >= 0, ch_delay[np.clip(seg, 0, None)], 0.0)
         rt = rec.channels[name]
         lo, hi = (rt.t_ns[0] - origin) * 1e-9, (rt.t_ns[-1] - origin) * 1e-9
         sel = (rel >= lo) & (rel <= hi)
-        live_vals[name] = ch.values[sel]
-        live_times[name] = rel[sel] + origin * 1e-9
+        vals = ch.values[sel]
+        if ".position." in name and len(vals):
+            # angles count from the node's reset, a few ms before the first input: compare
+            # the angle turned since then (remove the offset at the first sample)
+            vals = vals - (vals[0] - np.interp(rel[sel][0], (rt.t_ns - origin) * 1e-9, rt.values))
+        live_vals[name] = vals
+        live_times[name] = rel[sel]
     if not live_vals or min(len(v) for v in live_vals.values()) < 10:
         raise LiveError("too few live outputs inside the recorded time window to compare")
-    cmp = compare({k: rec.channels[k] for k in live_vals}, live_vals, "live", replay_times=live_times)
-    received = {n: len(rows.get(n, [])) for n in (*T.OUTPUT_TOPICS, T.DIAGNOSTICS)}
-    window = float(end_rel)
-    res = LiveResult(Path(str(bag)), cmp, len(rel_in) * 2, received, window, late, max_late, reset_result,
-                     wall_s, live, rec, t0_ns, notes)
+    cmp = compare({k: rec.channels[k] for k in live_vals}, live_vals, "live", replay_times=live_times,
+                  origin_ns=origin)
+    received = {n: live.topics.get(n, ("", 0))[1] for n in (*T.OUTPUT_TOPICS, T.DIAGNOSTICS)}
+    res = LiveResult(Path(str(bag)), cmp, len(rel_in) * 2, received, float(end_rel), late, max_late,
+                     reset_result, wall_s, live, rec, t0_ns, notes)
     if out is not None:
-        _write_live_bag(Path(out), rows, sent_rows, rec, t0_ns, update)
+        _save_live_bag(live_bag, Path(out), rec, t0_ns, (sent_ns, pedal, thr), epoch_ns)
+    import shutil
+
+    shutil.rmtree(tmp, ignore_errors=True)
     return res
 
 
-def _write_live_bag(path: Path, rows, sent_rows, rec: Recording, t0_ns: int, update: bool) -> None:
+def _save_live_bag(src: Path, dst: Path, rec: Recording, t0_ns: int, sent, origin_ns: int) -> None:
+    """Keep the live recording, its note saying what it replayed and when t = 0 was.
+
+    Inputs are stored at the times they were published (the recorder's receive times
+    can lag by tens of ms on a loaded machine; DDS itself adds ~0.3 ms); outputs as
+    the recorder received them, with the node's stamps."""
     import copy
 
-    meta = copy.deepcopy(rec.metadata) if rec.metadata else None
-    if meta is not None:
-        meta["source"] = "live-replay"
-        meta["sim"]["time_origin_ns"] = int(t0_ns)
-        meta["live_replay_of"] = str(rec.path)
-    allrows = []
-    for name, r in list(rows.items()) + list(sent_rows.items()):
-        allrows += [(t, name, b) for t, b in r]
-    allrows.sort(key=lambda x: x[0])
-    names = [*T.INPUT_TOPICS, *T.OUTPUT_TOPICS, T.DIAGNOSTICS]
-    with BagWriter(path, meta, overwrite=update, topics=names) as w:
-        for t, name, b in allrows:
-            w.write_raw(name, t, b)
+    live = read_bag(src)
+    meta = copy.deepcopy(rec.metadata) if rec.metadata else {}
+    meta.update({"format": meta.get("format", "ros_driveline.bag/1"), "source": "live-replay",
+                 "live_replay_of": str(rec.path), "node_parameters": (live.metadata or {}).get("node_parameters")})
+    # t = 0 is the node's epoch after the reset (its first output then), so --check of
+    # this bag replays the short idle lead-in too
+    meta.setdefault("sim", {})["time_origin_ns"] = int(origin_ns)
+    meta["live_replay_t0_ns"] = int(t0_ns)
+    from rosbags.rosbag2 import Reader
+
+    sent_ns, pedal, thr = sent
+    ts = typestore()
+    rows = [(int(t), T.CLUTCH_PEDAL, ts.serialize_cdr(ts.types[T.FLOAT64](data=float(p)), T.FLOAT64))
+            for t, p in zip(sent_ns, pedal)]
+    rows += [(int(t), T.THROTTLE, ts.serialize_cdr(ts.types[T.FLOAT64](data=float(v)), T.FLOAT64))
+             for t, v in zip(sent_ns, thr)]
+    with Reader(src) as r:
+        for conn, t, raw in r.messages():
+            name = T.relative(conn.topic)
+            if name in (T.METADATA, *T.INPUT_TOPICS):
+                continue
+            if name in T.OUTPUT_TOPICS and stamp_ns(ts.deserialize_cdr(raw, conn.msgtype).header.stamp) < origin_ns:
+                continue  # published before the node's reset: the previous run
+            rows.append((int(t), name, bytes(raw)))
+    rows.sort(key=lambda x: x[0])
+    with BagWriter(dst, meta, overwrite=True, topics=[*T.INPUT_TOPICS, *T.OUTPUT_TOPICS, T.DIAGNOSTICS]) as w:
+        for t, name, raw in rows:
+            w.write_raw(name, t, raw)
 
 
 def live_report(res: LiveResult, verbose: bool = False) -> str:
