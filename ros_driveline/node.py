@@ -48,8 +48,9 @@ FRAME_LEFT, FRAME_RIGHT = "wheel_front_left", "wheel_front_right"
 DIAG_PERIOD_S = 1.0
 WARN_PERIOD_S = 1.0
 
-# Input QoS: best effort matches both reliable and best-effort publishers.
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+# Input QoS: best effort matches both reliable and best-effort publishers; a deep queue
+# so that bursts are not dropped before the executor takes them.
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
 OUTPUT_QOS = qos_profile_sensor_data  # best effort, keep last 5, volatile

@@ -1,0 +1,297 @@
+"""driveline_node as a separate process, driven from the test process or the rig CLI."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+import pytest
+import yaml
+
+from conftest import DRIVELINE, fnum
+
+pytestmark = pytest.mark.ros
+
+from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data  # noqa: E402
+from std_msgs.msg import Float64  # noqa: E402
+
+OK, WARN, ERROR = 0, 1, 2
+
+
+def test_snap_start_over_topics_matches_batch_replay(start_node, procs, tmp_path):
+    """The manoeuvre from `driveline rig snap-start`, recorded by `driveline rig listen`:
+    live peak LH/RH torques within 5 % of the batch simulation of the recorded inputs."""
+    from sim_core import InitialCondition, load_params, replay
+
+    from ros_driveline.rig import read_inputs_csv
+
+    node = start_node()
+    listen = procs.start([DRIVELINE, "rig", "listen", "--json", "--out", tmp_path, "--after-release", "1.5",
+                          "--duration", "40"])
+    listen.wait_for("listen: recording", timeout=30)
+    time.sleep(1.0)  # the listener's subscriptions match before the manoeuvre starts
+    rig = procs.start([DRIVELINE, "rig", "snap-start", "--hold", "2.0", "--after", "1.6"])
+    assert rig.wait(timeout=40) == 0, rig.stderr
+    assert listen.wait(timeout=30) == 0, listen.stderr
+    assert node.alive()
+    live = json.loads(listen.stdout)
+    assert live["sim_epoch_s"] is not None, "listen got no diagnostics (no simulated time axis)"
+    assert live["release_time_s"] is not None and live["release_time_s"] > 1.5
+    assert live["samples"] > 2000
+
+    inputs = read_inputs_csv(tmp_path / "inputs.csv")
+    torque = np.loadtxt(tmp_path / "wheel_torque.csv", delimiter=",", skiprows=1)
+    assert inputs.time_s[0] >= 0.0 and np.all(np.diff(torque[:, 0]) > 0)
+    batch = replay(inputs, load_params(), initial=InitialCondition(engine_speed_rpm=800.0),
+                   governor_speed_rpm=2400.0, until_s=float(torque[-1, 0]), record_interval_s=1e-3)
+    for side, element in (("lh", "driveshaft_lh"), ("rh", "driveshaft_rh")):
+        want = batch.peak(element)
+        got = live["peaks"][side]
+        assert abs(got["torque_nm"] - want.torque_nm) <= 0.05 * abs(want.torque_nm), (side, got, want)
+        assert abs(got["time_s"] - want.time_s) < 0.02, (side, got, want)
+        # the peak is the snap-start shock, shortly after the release, not noise before it
+        assert 0.0 < got["after_release_s"] < 0.5
+        assert abs(want.torque_nm) > 500.0
+
+
+def test_diagnostics_sane_and_staleness(start_node, client):
+    node = start_node()
+    client.watch_diagnostics()
+    client.wait_diagnostics(3, timeout=15)
+    lvl, msg, d = client.latest_status(": pacing")
+    assert d["state"] == "running" and d["pacing"] == "realtime" and d["use_sim_time"] == "false"
+    assert 500.0 < fnum(d["achieved_rate_hz"]) <= 1005.0
+    assert 0.9 < fnum(d["real_time_factor"]) < 1.1
+    assert abs(fnum(d["drift_ms"])) < 0.011  # under one 10 us step after a tick
+    for k in ("jitter_p50_ms", "jitter_p99_ms", "jitter_max_ms"):
+        assert math.isfinite(fnum(d[k])) and fnum(d[k]) >= 0.0
+    assert fnum(d["jitter_p50_ms"]) <= fnum(d["jitter_p99_ms"]) <= fnum(d["jitter_max_ms"])
+    assert int(d["overruns"]) >= 0 and int(d["ticks"]) > 1000
+    sim_t, clock, epoch = fnum(d["sim_time_s"]), fnum(d["clock_time_s"]), fnum(d["sim_epoch_s"])
+    assert sim_t > 1.0 and abs((clock - epoch) - sim_t) < 0.1
+    # no inputs yet: both stale, WARN
+    lvl, msg, d = client.latest_status(": inputs")
+    assert lvl == WARN and "stale" in msg and d["stale"] == "clutch_pedal,throttle"
+    lvl, msg, d = client.latest_status(": simulation")
+    assert lvl == OK and abs(fnum(d["engine_speed_rpm"]) - 800.0) < 20.0 and d["clutch_state"] == "open"
+
+    # a driver streaming inputs at 50 Hz: fresh; then silence: stale again after the timeout
+    pub_p = client.node.create_publisher(Float64, "clutch_pedal", 10)
+    pub_t = client.node.create_publisher(Float64, "throttle", 10)
+    client.spin_until(lambda: pub_p.get_subscription_count() > 0 and pub_t.get_subscription_count() > 0, 10,
+                      "node subscriptions")
+    end = time.monotonic() + 2.5
+    while time.monotonic() < end:
+        pub_p.publish(Float64(data=1.0))
+        pub_t.publish(Float64(data=0.3))
+        client.spin(0.02)
+    lvl, msg, d = client.latest_status(": inputs")
+    assert lvl == OK and d["stale"] == "", (msg, d)
+    assert fnum(d["throttle"]) == pytest.approx(0.3) and fnum(d["clutch_pedal_age_s"]) < 0.1
+    client.wait_diagnostics(2, timeout=5)
+    lvl, msg, d = client.latest_status(": inputs")
+    assert lvl == WARN and d["stale"] == "clutch_pedal,throttle"
+    assert fnum(d["throttle"]) == pytest.approx(0.3)  # last good value kept
+    assert node.alive()
+
+
+WRONG_TYPE_PUBLISHER = """
+import time, rclpy
+from std_msgs.msg import String
+rclpy.init()
+n = rclpy.create_node("wrong_type_publisher")
+p = n.create_publisher(String, "clutch_pedal", 10)
+end = time.monotonic() + 3.0
+while time.monotonic() < end:
+    p.publish(String(data="garbage"))
+    rclpy.spin_once(n, timeout_sec=0.01)
+print("wrong-type publisher done", flush=True)
+"""
+
+
+def test_bad_inputs_rejected_without_crash(start_node, client, procs):
+    node = start_node()
+    # a publisher of the wrong type on clutch_pedal (another process: DDS never matches it)
+    wrong = procs.start([sys.executable, "-c", WRONG_TYPE_PUBLISHER])
+    client.watch_diagnostics()
+    # one reliable and one best-effort publisher: the node accepts both
+    pub_p = client.node.create_publisher(Float64, "clutch_pedal", 10)
+    pub_t = client.node.create_publisher(Float64, "throttle",
+                                         QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    client.spin_until(lambda: pub_p.get_subscription_count() > 0 and pub_t.get_subscription_count() > 0, 10,
+                      "node subscriptions")
+    client.spin(0.3)
+    for _ in range(5):
+        pub_p.publish(Float64(data=0.8))
+        pub_t.publish(Float64(data=0.25))
+        client.spin(0.02)
+    bad = [math.nan, math.inf, -math.inf, 1.5, -0.2]
+    for _ in range(40):  # 200 bad samples per topic in ~1 s: warnings must be throttled
+        for v in bad:
+            pub_p.publish(Float64(data=v))
+            pub_t.publish(Float64(data=v))
+        client.spin(0.02)
+    client.wait_diagnostics(2, timeout=5)
+    assert wrong.wait(timeout=20) == 0, wrong.stderr
+    assert node.alive()
+    lvl, msg, d = client.latest_status(": inputs")
+    for name in ("clutch_pedal", "throttle"):
+        assert int(d[f"rejected_{name}_nan"]) >= 30
+        assert int(d[f"rejected_{name}_infinite"]) >= 60
+        assert int(d[f"rejected_{name}_out_of_range"]) >= 60
+    assert fnum(d["clutch_pedal"]) == pytest.approx(0.8) and fnum(d["throttle"]) == pytest.approx(0.25)
+    lvl, msg, sim = client.latest_status(": simulation")
+    assert lvl == OK and sim["diverged"] == "false"
+    warnings = [ln for ln in node.stderr.splitlines() if "rejected clutch_pedal" in ln]
+    assert 1 <= len(warnings) <= 4, warnings  # ~1 per second, not 200
+    assert "Traceback" not in node.stderr
+
+
+def test_namespace_and_remap(start_node, client):
+    node = start_node("-r", "__ns:=/rig7", "-r", "wheel_torque/left:=lh_hub")
+    got: list[WrenchStamped] = []
+    client.node.create_subscription(WrenchStamped, "/rig7/lh_hub", got.append, qos_profile_sensor_data)
+    client.spin_until(lambda: len(got) >= 5, 10, "messages on /rig7/lh_hub")
+    names = dict(client.node.get_topic_names_and_types())
+    for t in ("/rig7/lh_hub", "/rig7/wheel_torque/right", "/rig7/joint_states", "/rig7/diagnostics",
+              "/rig7/clutch_pedal", "/rig7/throttle"):
+        assert t in names, (t, sorted(names))
+    assert "/rig7/wheel_torque/left" not in names and "/wheel_torque/right" not in names
+    assert got[-1].header.frame_id == "wheel_front_left"
+    info = client.node.get_publishers_info_by_topic("/rig7/lh_hub")
+    assert info and info[0].qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT  # sensor-data QoS
+    assert node.alive()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_clean_shutdown_on_signal(start_node, sig):
+    node = start_node()
+    time.sleep(1.0)
+    os.kill(node.pid, sig)
+    assert node.wait(timeout=10) == 0
+    assert "shut down after" in node.stderr
+    assert "Traceback" not in node.stderr and "Traceback" not in node.stdout
+
+
+def test_divergence_is_an_error_state_not_a_crash(start_node, client, tmp_path):
+    from sim_core import reference_vehicle_path
+
+    raw = yaml.safe_load(reference_vehicle_path().read_text())
+    raw["gearbox"]["output_shaft_stiffness_nm_per_rad"] = 1e12  # RK4 at 10 us is unstable with this
+    bad = tmp_path / "unstable.yaml"
+    bad.write_text(yaml.safe_dump(raw))
+    node = start_node(params={"vehicle_params_file": str(bad)})
+    client.watch_diagnostics()
+    pub_p = client.node.create_publisher(Float64, "clutch_pedal", 10)
+    client.spin_until(lambda: pub_p.get_subscription_count() > 0, 10, "node subscription")
+    client.spin(0.3)
+    pub_p.publish(Float64(data=0.0))  # release: the driveline is excited and blows up
+
+    def diverged():
+        try:
+            lvl, msg, d = client.latest_status(": simulation")
+        except AssertionError:
+            return False
+        return lvl == ERROR and "diverged" in msg
+
+    client.spin_until(diverged, 10, "the simulation status to report the divergence")
+    lvl, msg, d = client.latest_status(": pacing")
+    assert lvl == ERROR and d["state"] == "error"
+    assert node.alive()
+
+    from std_srvs.srv import Trigger
+
+    cli = client.node.create_client(Trigger, "/driveline_node/reset")
+    assert cli.wait_for_service(timeout_sec=5.0)
+    fut = cli.call_async(Trigger.Request())
+    client.spin_until(fut.done, 5, "the reset response")
+    assert fut.result().success, fut.result().message
+    n = len(client.diags)
+    client.spin_until(lambda: len(client.diags) > n, 5, "diagnostics after the reset")
+    lvl, msg, d = client.latest_status(": pacing")
+    assert d["state"] == "running"
+    assert "Traceback" not in node.stderr
+
+
+def test_bad_parameters_give_error_state(start_node, client):
+    node = start_node(params={"pacing": "warp", "publish_rate_hz": "0.0"})
+    client.watch_diagnostics()
+    client.wait_diagnostics(1, timeout=10)
+    lvl, msg, d = client.latest_status(": pacing")
+    assert lvl == ERROR and "pacing" in msg and "publish_rate_hz" in msg
+    assert "configuration error" in node.stderr
+    assert node.alive()
+
+
+def test_can_source_unavailable_is_error_state(start_node, client):
+    # an interface python-can does not know: the CAN bridge cannot open it
+    node = start_node(params={"input_source": "can", "can_interface": "no_such_can_interface"})
+    client.watch_diagnostics()
+    client.wait_diagnostics(1, timeout=10)
+    lvl, msg, d = client.latest_status(": inputs")
+    assert lvl == ERROR and ("can_bridge" in msg or "cannot open CAN" in msg), msg
+    assert node.alive()
+
+
+def test_lockstep_advances_only_to_newest_input(start_node, client):
+    start_node(params={"pacing": "lockstep"})
+    client.watch_diagnostics()
+    client.wait_diagnostics(1, timeout=10)
+    lvl, msg, d = client.latest_status(": pacing")
+    assert "waiting for the first input" in msg and fnum(d["sim_time_s"]) == 0.0
+    pub = client.node.create_publisher(Float64, "throttle", 10)
+    client.spin_until(lambda: pub.get_subscription_count() > 0, 10, "node subscription")
+    client.spin(0.3)
+    first = time.monotonic()
+    for _ in range(60):  # ~1.2 s of inputs at 50 Hz
+        last = time.monotonic()
+        pub.publish(Float64(data=0.2))
+        client.spin(0.02)
+    client.wait_diagnostics(1, timeout=5)
+    _, _, d1 = client.latest_status(": pacing")
+    t1 = fnum(d1["sim_time_s"])
+    # simulated time 0 = the first input's stamp, and it stops at the newest one
+    assert abs(t1 - (last - first)) < 0.05, (t1, last - first)
+    client.wait_diagnostics(2, timeout=5)  # no inputs for ~2 s: simulated time stands still
+    _, _, d2 = client.latest_status(": pacing")
+    assert fnum(d2["sim_time_s"]) == t1
+    assert fnum(d2["drift_ms"]) > 1000.0  # lags the clock by the silence
+
+
+def test_use_sim_time_follows_clock_topic(start_node, client):
+    from rosgraph_msgs.msg import Clock as ClockMsg
+
+    from ros_driveline.node import stamp_msg
+
+    pub = client.node.create_publisher(ClockMsg, "/clock", 10)
+    start_node(params={"use_sim_time": "true"})
+    client.watch_diagnostics()
+    client.spin_until(lambda: pub.get_subscription_count() > 0, 10, "node /clock subscription")
+    t = 100.0
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:  # /clock at 0.5x real time, 2 ms steps
+        t += 0.002
+        pub.publish(ClockMsg(clock=stamp_msg(t)))
+        client.spin(0.004)
+    client.wait_diagnostics(1, timeout=5)
+    _, _, d = client.latest_status(": pacing")
+    assert d["use_sim_time"] == "true"
+    epoch, sim_t = fnum(d["sim_epoch_s"]), fnum(d["sim_time_s"])
+    assert 100.0 <= epoch < 100.1
+    assert abs((t - epoch) - sim_t) < 0.01  # follows /clock, not the wall clock (2 s elapsed)
+    assert 0.3 < sim_t < 1.5  # the wall clock would have given >= 2 s
+    client.wait_diagnostics(1, timeout=5)  # /clock stopped: simulated time stops
+    _, _, d2 = client.latest_status(": pacing")
+    assert fnum(d2["sim_time_s"]) == pytest.approx(sim_t, abs=0.003)
+
+
+def test_rig_without_node_fails_clearly(procs):
+    rig = procs.start([DRIVELINE, "rig", "snap-start", "--via", "ros", "--wait", "1"])
+    assert rig.wait(timeout=30) == 2
+    assert "no subscriber" in rig.stderr and "Traceback" not in rig.stderr

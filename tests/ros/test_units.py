@@ -1,0 +1,105 @@
+"""Pure parts of ros_driveline (no processes): validation, queue, tick statistics, CLI dispatch."""
+from __future__ import annotations
+
+import ast
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+from ros_driveline.inputs import InputChannel, InputQueue, Throttle, check_value
+from ros_driveline.pacing import TickStats, percentile
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("raw,reason", [(math.nan, "nan"), (math.inf, "infinite"), (-math.inf, "infinite"),
+                                        (1.0000001, "out_of_range"), (-1e-9, "out_of_range"),
+                                        ("0.5", "wrong_type"), (None, "wrong_type"), (True, "wrong_type")])
+def test_check_value_rejects(raw, reason):
+    assert check_value(raw) == (None, reason)
+
+
+def test_channel_keeps_last_good_and_counts():
+    ch = InputChannel("throttle")
+    assert ch.stale(10.0, 0.1) and ch.age_s(10.0) is None
+    assert ch.offer(0.4, 1.0) is None
+    assert ch.offer(math.nan, 1.1) == "nan" and ch.offer(2.0, 1.2) == "out_of_range"
+    assert ch.value == 0.4 and ch.stamp_s == 1.0 and ch.rejected_total == 2
+    assert not ch.stale(1.05, 0.1) and ch.stale(1.2, 0.1)
+
+
+def test_queue_pops_in_order_up_to_time():
+    q = InputQueue()
+    q.push(1.0, clutch_pedal=1.0)
+    q.push(2.0, throttle=0.5)
+    q.push(1.5, throttle=0.7)  # out-of-order stamp is held at the previous one
+    assert q.newest_stamp_s == 2.0
+    assert [s for s, *_ in q.pop_until(1.9)] == [1.0]
+    assert [s for s, *_ in q.pop_until(5.0)] == [2.0, 2.0] and len(q) == 0
+
+
+def test_throttle_limits_rate():
+    th = Throttle(1.0)
+    assert th.ready("a", 0.0) and not th.ready("a", 0.5) and th.ready("b", 0.5)
+    assert th.ready("a", 1.0) and th.take_suppressed("a") == 1
+
+
+def test_tick_stats_counts_overruns_late_ticks_and_jitter():
+    st = TickStats(period_s=0.001)
+    t = 0.0
+    for i in range(100):
+        compute = 0.0015 if i == 50 else 0.0001
+        st.tick(t, t + compute, 0.001)
+        t += 0.001 if i != 70 else 0.005  # one tick 4 ms late
+    w = st.window(t)
+    assert st.overruns == 1 and st.late_ticks == 1
+    assert st.caught_up_s == pytest.approx(0.004)
+    assert w["jitter_max_ms"] == pytest.approx(4.0) and w["jitter_p50_ms"] == pytest.approx(0.0, abs=1e-9)
+    assert w["real_time_factor"] == pytest.approx(0.1 / 0.104, rel=0.02)
+    assert st.window(t + 1.0)["overruns_window"] == 0.0  # a new window
+
+
+def test_percentile_nearest_rank():
+    assert percentile([3.0, 1.0, 2.0, 4.0], 50) == 2.0 and percentile([1.0, 2.0], 99) == 2.0
+    assert math.isnan(percentile([], 50))
+
+
+def test_rig_via_can_without_can_bridge_exits_2(monkeypatch, capsys):
+    from sim_core import cli
+
+    monkeypatch.setitem(sys.modules, "can_bridge.rig", None)  # import fails
+    assert cli.main(["rig", "snap-start", "--via", "can", "--interface", "virtual", "--channel", "x"]) == 2
+    assert "can_bridge.rig" in capsys.readouterr().err
+    assert cli.main(["rig", "listen", "--via", "can"]) == 2
+
+
+def test_rig_rejects_bad_arguments(capsys):
+    from sim_core import cli
+
+    assert cli.main(["rig", "snap-start", "--hold", "-1"]) == 2
+    assert cli.main(["rig", "snap-start", "--throttle", "1.5"]) == 2
+    assert cli.main(["rig", "listen", "--duration", "0"]) == 2
+
+
+def test_launch_file_is_standard():
+    src = (REPO / "launch" / "driveline.launch.py").read_text()
+    tree = ast.parse(src)
+    assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
+    assert "package=\"ros_driveline\"" in src and "executable=\"driveline_node\"" in src
+    assert "driveline_params.yaml" in src
+
+
+def test_params_yaml_matches_declared_parameters():
+    import yaml
+
+    from ros_driveline.node import PARAMETERS
+
+    data = yaml.safe_load((REPO / "config" / "driveline_params.yaml").read_text())
+    params = data["/**"]["ros__parameters"]
+    assert set(params) <= set(PARAMETERS)
+    for name, value in params.items():
+        default = PARAMETERS[name][0]
+        assert type(value) is type(default), name  # a float stays a float (rclpy types are strict)
+        assert value == default, name
