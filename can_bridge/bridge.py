@@ -18,9 +18,10 @@ kind in ``status()["rejected"]`` and the frame dropped (it changes no state):
 CAN FD differs from the DBC), ``crc``, ``range`` (a physical value outside the DBC
 limits), ``late`` (its receive time stamp is older than the input timeout, e.g. it
 sat in a queue), ``counter`` (not +1..+E2EMaxDeltaCounter mod 16 after the last
-accepted frame: a repeat or a jump; skipped by +2..+max counts ``lost_frames``).
-After the input timeout without a good frame the next good frame re-synchronises
-the counter. Bus errors (recv/send raising, the connection or interface gone) shut
+accepted frame: a repeat or a jump; +2..+max counts ``lost_frames``).
+Re-synchronisation: after the input timeout without a good frame the next good
+frame is accepted whatever its counter; after a jump, the second of two consecutive
+frames (+1 after the jumped one) is accepted (``counter_resyncs``). Bus errors (recv/send raising, the connection or interface gone) shut
 the bus down and reconnect in a background thread with exponential back-off.
 """
 from __future__ import annotations
@@ -45,6 +46,8 @@ REJECT_KINDS = ("error_frame", "remote_frame", "unknown_id", "not_input", "lengt
 PEDAL_FRAME = "VEH_Pedals"
 PEDAL_SIGNALS = ("VEH_ClutchPedal", "VEH_AccelPedal", "VEH_GearSelected", "VEH_BrakeSwitch")
 INTERFACES = ("virtual", "remote", "socketcan")
+# after a counter jump, this many consecutive (+1) frames re-synchronise (AUTOSAR E2E's SyncCounter idea)
+COUNTER_SYNC_FRAMES = 2
 # receive time stamps this far off the wall clock are from another clock domain: unusable
 _TS_PLAUSIBLE_S = 3600.0
 
@@ -275,6 +278,8 @@ class CanBridge:
         self.brake: int | None = None
         self._t_good: float | None = None
         self._last_counter: int | None = None
+        self._sync_candidate: int | None = None
+        self._sync_run = 0
         self.rejected = dict.fromkeys(REJECT_KINDS, 0)
         self.rx_frames = 0
         self.accepted = 0
@@ -362,10 +367,23 @@ class CanBridge:
                         self.resyncs += 1
                 else:
                     d = f.counter_delta(counter, self._last_counter)
-                    if d == 0 or d > f.max_delta:
-                        self._reject("counter", f"{f.name} counter {counter} after {self._last_counter}")
+                    if d == 0:
+                        self._reject("counter", f"{f.name} counter {counter} repeated")
                         return False
-                    self.lost_frames += d - 1
+                    if d > f.max_delta:
+                        # a jump: accept the new sequence once COUNTER_SYNC_FRAMES
+                        # consecutive frames follow each other (+1) after it
+                        if self._sync_candidate is not None and f.counter_delta(counter, self._sync_candidate) == 1:
+                            self._sync_run += 1
+                        else:
+                            self._sync_run = 1
+                        self._sync_candidate = counter
+                        if self._sync_run < COUNTER_SYNC_FRAMES:
+                            self._reject("counter", f"{f.name} counter {counter} after {self._last_counter}")
+                            return False
+                        self.resyncs += 1
+                    else:
+                        self.lost_frames += d - 1
             return self._accept(f, values, counter)
         except FrameError as exc:
             self._reject(exc.kind, exc.detail)
@@ -376,6 +394,7 @@ class CanBridge:
 
     def _accept(self, f: E2EFrame, values: dict[str, float], counter: int | None) -> bool:
         self._last_counter = counter
+        self._sync_candidate, self._sync_run = None, 0
         self._clutch = min(max(values["VEH_ClutchPedal"] / 100.0, 0.0), 1.0)
         self._throttle = min(max(values["VEH_AccelPedal"] / 100.0, 0.0), 1.0)
         self.gear = int(values["VEH_GearSelected"])

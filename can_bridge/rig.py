@@ -63,6 +63,10 @@ class Listener:
         self.bus, self.db, self.recorder = bus, db, recorder
         self.channels: dict[str, Channel] = {name: Channel() for name in self.WATCH}
         self.channels["ENG_Speed"] = Channel()
+        self.pedal = Channel()  # clutch pedal 0..1 of pedal frames seen on the bus (another rig)
+        self.throttle = Channel()
+        self.release_monotonic: float | None = None
+        self._pedal_frame = db.frame("VEH_Pedals")
         self.frames = 0
         self.good = 0
         self.bad: dict[str, int] = {"crc": 0, "length": 0, "range": 0, "counter": 0, "other": 0}
@@ -103,6 +107,19 @@ class Listener:
     def handle(self, msg: can.Message, t: float) -> None:
         self.frames += 1
         self.record(msg)
+        if msg.arbitration_id == self._pedal_frame.frame_id and not (msg.is_error_frame or msg.is_remote_frame):
+            try:
+                v = self._pedal_frame.check_and_decode(bytes(msg.data))
+            except FrameError:
+                return
+            p = v["VEH_ClutchPedal"] / 100.0
+            if self.release_monotonic is None and p < 0.5 and self.pedal.v and self.pedal.v[-1] >= 0.5:
+                self.release_monotonic = t
+            self.pedal.t.append(t)
+            self.pedal.v.append(p)
+            self.throttle.t.append(t)
+            self.throttle.v.append(v["VEH_AccelPedal"] / 100.0)
+            return
         if msg.is_error_frame or msg.is_remote_frame or msg.arbitration_id not in self._sim_ids:
             self.bad["other"] += 1
             return
@@ -150,7 +167,35 @@ class Listener:
 
     def summary(self) -> dict:
         return {"frames": self.frames, "good": self.good, "bad": dict(self.bad), "lost_frames": self.lost,
-                "error": self.error}
+                "pedal_frames": len(self.pedal.v), "error": self.error}
+
+    def write_csv(self, out_dir: str, t_ref: float) -> list[str]:
+        """wheel_torque.csv (time_s, lh_nm, rh_nm: the format ``driveline validate`` reads)
+        and inputs.csv (time_s, clutch_pedal, throttle) on one receive-time axis."""
+        import csv
+        from pathlib import Path
+
+        d = Path(out_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        lh, rh = self.channels["WFT_LH_My"], self.channels["WFT_RH_My"]
+        files = []
+        with open(d / "wheel_torque.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["time_s", "lh_nm", "rh_nm"])
+            import bisect
+
+            for t, v in zip(lh.t, lh.v):  # RH: latest RH frame at each LH frame (same 2 ms cycle)
+                j = bisect.bisect_right(rh.t, t + 0.001) - 1
+                if j >= 0:
+                    w.writerow([f"{t - t_ref:.6f}", v, rh.v[j]])
+        files.append(str(d / "wheel_torque.csv"))
+        with open(d / "inputs.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["time_s", "clutch_pedal", "throttle"])
+            for t, p, thr in zip(self.pedal.t, self.pedal.v, self.throttle.v):
+                w.writerow([f"{t - t_ref:.6f}", p, thr])
+        files.append(str(d / "inputs.csv"))
+        return files
 
 
 def peak_table_text(peaks: dict, title: str) -> str:
@@ -227,6 +272,21 @@ def run_snap_start(args: argparse.Namespace) -> int:
         if threading.current_thread() is threading.main_thread() else {}
     rec = _recorder(_g(args, "record", None))
     listener = Listener(bus, db).start() if _g(args, "listen", True) else None
+    if listener is not None:  # wait for the simulator's frames before the manoeuvre
+        t_end = time.monotonic() + float(_g(args, "wait", 15.0))
+        while listener.good == 0 and time.monotonic() < t_end and not stop.is_set() and listener.error is None:
+            time.sleep(0.02)
+        if listener.good == 0:
+            listener.stop()
+            if rec is not None:
+                rec.stop()
+            for s_, h in old.items():
+                signal.signal(s_, h)
+            bus.shutdown()
+            print(f"rig snap-start: error: no simulator frames on {args.interface} {args.channel} within "
+                  f"{float(_g(args, 'wait', 15.0)):g} s - is driveline can-sim (or the node with input_source:=can) "
+                  f"running on this bus?", file=sys.stderr)
+            return 1
     try:
         sent = snap_start(bus, db, hold_s=float(_g(args, "hold", 2.0)), after_s=float(_g(args, "after", 5.0)),
                           throttle_pct=100.0 * float(_g(args, "throttle", 1.0)), stop=stop,
@@ -280,9 +340,16 @@ def run_listen(args: argparse.Namespace) -> int:
         if threading.current_thread() is threading.main_thread() else {}
     t0 = time.monotonic()
     listener.start()
+    duration = _g(args, "duration", None)
+    after_release = float(_g(args, "after_release", 0.0))
+    t_end = t0 + float(duration) if duration else math.inf
     try:
-        duration = _g(args, "duration", None)
-        stop.wait(float(duration) if duration else None)
+        while not stop.is_set():
+            now = time.monotonic()
+            rel = listener.release_monotonic
+            if now >= t_end or (after_release > 0 and rel is not None and now >= rel + after_release):
+                break
+            stop.wait(0.05)
     finally:
         listener.stop()
         if rec is not None:
@@ -290,15 +357,21 @@ def run_listen(args: argparse.Namespace) -> int:
         for s, h in old.items():
             signal.signal(s, h)
         bus.shutdown()
+    t_ref = listener.release_monotonic or t0
     result = {"via": "can", "interface": args.interface, "channel": args.channel,
-              "duration_s": time.monotonic() - t0, "peaks": listener.peaks(t0), "listener": listener.summary(),
-              "record": _g(args, "record", None)}
+              "duration_s": time.monotonic() - t0, "peaks": listener.peaks(t_ref),
+              "time_reference": "pedal release" if listener.release_monotonic else "listen start",
+              "listener": listener.summary(), "record": _g(args, "record", None)}
+    if _g(args, "out", None):
+        result["files"] = listener.write_csv(args.out, t_ref)
     if getattr(args, "json", False):
         print(json.dumps(result, indent=2))
     else:
         print(f"listened {result['duration_s']:.1f} s on {args.interface} {args.channel}: "
               f"{listener.good} good transducer frames, bad {listener.bad}, lost {listener.lost}")
-        print(peak_table_text(result["peaks"], "peak wheel torques (WFT My), time since listen start"))
+        print(peak_table_text(result["peaks"], f"peak wheel torques (WFT My), time after {result['time_reference']}"))
+        for f in result.get("files", []):
+            print(f"wrote {f}")
     return 0
 
 
@@ -311,8 +384,13 @@ def add_rig_options(p: argparse.ArgumentParser, listen: bool) -> None:
     p.add_argument("--record", metavar="FILE",
                    help=("save every received frame" if listen else "save the sent pedal frames")
                    + " (.log candump, .asc Vector, .blf)")
+    p.add_argument("--wait", type=float, default=15.0, metavar="S",
+                   help="snap-start: wait this long for the simulator's frames (default: %(default)s)")
     if listen:
-        p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+        p.add_argument("--duration", type=float, default=60.0, metavar="S", help="stop after S seconds (default: %(default)s)")
+        p.add_argument("--after-release", type=float, default=5.0, metavar="S",
+                       help="stop S s after a pedal release is seen on the bus; 0 = only --duration (default: %(default)s)")
+        p.add_argument("--out", metavar="DIR", help="write wheel_torque.csv and inputs.csv here")
     else:
         p.add_argument("--hold", type=float, default=2.0, metavar="S", help="pedal down, throttle on (default: %(default)s)")
         p.add_argument("--after", type=float, default=5.0, metavar="S", help="after the release (default: %(default)s)")

@@ -3,7 +3,9 @@
 Pacing as in the ROS node: every tick (default 1 ms) the simulator is advanced to
 exactly the elapsed monotonic time since start (many 10 us steps in sim_core's
 compiled kernel per call), so simulated time never drifts from the clock; a late tick
-is caught up in the next call and counted as an overrun, never dropped. Inputs
+is caught up in the next call and counted as an overrun, never dropped: the catch-up
+runs in tick-sized chunks and sends the frames that fell due meanwhile (up to
+max_catchup_s, default 0.25 s; longer stalls skip them, counted as tx_late). Inputs
 received during a tick take effect at its end (the simulator is advanced first).
 """
 from __future__ import annotations
@@ -26,6 +28,7 @@ class RunStats:
     overruns: int = 0
     max_tick_late_s: float = 0.0
     divergences: int = 0
+    catchup_ticks: int = 0
     applied_inputs: list[tuple[float, float, float]] = field(default_factory=list)  # (sim t, pedal, throttle)
 
 
@@ -33,6 +36,7 @@ class RealTimeSim:
     def __init__(self, bridge: CanBridge, params=None, *, launch_speed_rpm: float = 2400.0,
                  engine_speed_rpm: float = 800.0, tick_s: float = 0.001, status_interval_s: float = 1.0,
                  status_out: IO[str] | None = sys.stderr, record_interval_s: float | None = None,
+                 max_catchup_s: float = 0.25,
                  clock: Callable[[], float] = time.monotonic) -> None:
         from sim_core import InitialCondition, Simulator
 
@@ -45,6 +49,7 @@ class RealTimeSim:
                              governor_speed_rpm=launch_speed_rpm if launch_speed_rpm and launch_speed_rpm > 0 else None,
                              record_interval_s=record_interval_s)
         self.tick_s = float(tick_s)
+        self.max_catchup_s = float(max_catchup_s)
         self.status_interval_s = status_interval_s
         self.status_out = status_out
         self.clock = clock
@@ -73,6 +78,15 @@ class RealTimeSim:
                 break
             bridge.poll()
             try:
+                # after a late tick, catch up in tick-sized chunks so every frame that
+                # fell due meanwhile still goes out (late, with its own sample) - up to
+                # max_catchup_s; beyond that the frames in between are skipped (tx_late)
+                behind = t - self._t_base - sim.time_s
+                if 1.5 * self.tick_s < behind <= self.max_catchup_s:
+                    st.catchup_ticks += 1
+                    while t - self._t_base - sim.time_s > 1.5 * self.tick_s:
+                        t_chunk = sim.time_s + self.tick_s
+                        bridge.publish(sim.advance_to(t_chunk), t_chunk + self._t_base)
                 out = sim.advance_to(t - self._t_base)
             except SimulationDiverged:
                 st.divergences += 1
@@ -130,6 +144,7 @@ class RealTimeSim:
             "overruns": st.overruns,
             "max_tick_late_s": st.max_tick_late_s,
             "divergences": st.divergences,
+            "catchup_ticks": st.catchup_ticks,
             "applied_inputs": st.applied_inputs,
             "bridge": self.bridge.status(),
         }

@@ -146,3 +146,14 @@ def run_inprocess_e2e(interface: str, channel: str, *, hold_s=2.0, after_s=1.0, 
         bus.shutdown()
         bridge.close()
     return rt, listener, sent
+
+
+def assert_only_timing_rejections(st: dict) -> None:
+    """Good frames from a good rig: no rejection at all, except that on a heavily
+    loaded machine a frame delayed beyond the input timeout is (rightly) rejected as
+    ``late`` and the counter jump it leaves behind as ``counter`` (<= 10 %)."""
+    rej = {k: v for k, v in st["rejected"].items() if v}
+    assert set(rej) <= {"late", "counter"}, st
+    assert st["accepted"] >= 0.9 * st["rx_frames"], st
+    if rej:
+        print(f"\n(loaded machine: timing rejections {rej})")

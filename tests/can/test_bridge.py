@@ -252,3 +252,15 @@ def test_publish_follows_the_dbc_cycle_times_and_maps_outputs():
     finally:
         rx.shutdown()
         bridge.close()
+
+
+def test_counter_jump_resynchronises_on_two_consecutive_frames(rig):
+    bridge, tx, clock = rig
+    send(tx, pedal_payload(0, 100, 100))
+    send(tx, pedal_payload(8, 200, 200))  # jump: rejected, becomes the sync candidate
+    send(tx, pedal_payload(0, 300, 300))  # repeat of the accepted one: rejected, candidate kept
+    send(tx, pedal_payload(9, 400, 400))  # continues the jump: accepted (resync)
+    send(tx, pedal_payload(10, 500, 500))
+    bridge.poll()
+    assert bridge.rejected["counter"] == 2 and bridge.accepted == 3 and bridge.resyncs == 1
+    assert bridge.latest_inputs == pytest.approx((0.5, 0.5)) and bridge.lost_frames == 0

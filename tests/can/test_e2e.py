@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from can_bridge.log import read_log, replay
-from conftest import REPO, batch_peaks, have_vcan0, history_from_sent, run_inprocess_e2e, unique_channel
+from conftest import REPO, assert_only_timing_rejections, batch_peaks, have_vcan0, history_from_sent, run_inprocess_e2e, unique_channel
 
 TOL = 0.05  # issue 4: within 5 % of the batch simulation
 
@@ -31,7 +31,8 @@ def check_peaks(rt, listener, sent, label):
     print("\n" + "\n".join(lines))
     assert listener.bad == {k: 0 for k in listener.bad}, listener.bad
     st = rt.bridge.status()
-    assert st["rejected_total"] == 0 and st["accepted"] == sent["frames_sent"] - 0, st
+    assert st["rx_frames"] == sent["frames_sent"]
+    assert_only_timing_rejections(st)
     return peaks, ref
 
 

@@ -15,8 +15,8 @@ from pedalgen import DB, PEDAL_ID, pedal_payload
 
 N_FRAMES = 100_000
 KINDS = ("accepted", "crc", "counter", "range", "length", "unknown_id", "not_input", "error_frame",
-         "remote_frame", "late")
-WEIGHTS = (0.30, 0.12, 0.10, 0.08, 0.10, 0.12, 0.06, 0.04, 0.04, 0.04)
+         "remote_frame", "late", "resync")
+WEIGHTS = (0.29, 0.12, 0.10, 0.08, 0.10, 0.12, 0.06, 0.04, 0.04, 0.04, 0.01)
 
 
 def test_fuzz_100k_frames_exact_rejection_counts():
@@ -33,7 +33,9 @@ def test_fuzz_100k_frames_exact_rejection_counts():
     bad_deltas = [0] + list(range(max_delta + 1, 16))
     expected = Counter()
     last_counter = None
+    cand = None  # counter of the last jumped frame since the last accepted one (bridge's sync candidate)
     lost = 0
+    resyncs = 0
     last_values = None
     kinds = rng.choice(len(KINDS), size=N_FRAMES, p=WEIGHTS)
     kinds[0] = 0  # the first frame is good, so a counter reference exists
@@ -59,12 +61,32 @@ def test_fuzz_100k_frames_exact_rejection_counts():
                 lost += d - 1
             vals = (int(rng.integers(0, 1001)), int(rng.integers(0, 1001)), int(rng.integers(0, 8)), int(rng.integers(0, 2)))
             data = pedal_payload(c, *vals, junk=junk())
-            last_counter, last_values = c, vals
+            last_counter, last_values, cand = c, vals, None
+        elif kind == "resync":  # a jump, then the next counter value: the second is accepted
+            while True:
+                a = (last_counter + int(rng.integers(max_delta + 1, 15))) % 16
+                if cand is None or a != (cand + 1) % 16:
+                    break
+            batch.append(can.Message(arbitration_id=PEDAL_ID, is_extended_id=False, timestamp=0.0,
+                                     data=pedal_payload(a, 7, 7, junk=junk())))
+            expected["counter"] += 1
+            vals = (int(rng.integers(0, 1001)), int(rng.integers(0, 1001)), int(rng.integers(0, 8)), int(rng.integers(0, 2)))
+            data = pedal_payload((a + 1) % 16, *vals, junk=junk())
+            last_counter, last_values, cand = (a + 1) % 16, vals, None
+            expected["accepted"] += 1
+            resyncs += 1
+            kind = None
         elif kind == "crc":
             data = pedal_payload(good_counter(), int(rng.integers(0, 1001)), int(rng.integers(0, 1001)),
                                  junk=junk(), bad_crc_xor=int(rng.integers(1, 256)))
-        elif kind == "counter":
-            c = (last_counter + int(rng.choice(bad_deltas))) % 16
+        elif kind == "counter":  # a repeat or a jump that does not continue the previous jump
+            while True:
+                d = int(rng.choice(bad_deltas))
+                c = (last_counter + d) % 16
+                if d == 0 or cand is None or c != (cand + 1) % 16:
+                    break
+            if d != 0:
+                cand = c
             data = pedal_payload(c, int(rng.integers(0, 1001)), int(rng.integers(0, 1001)), junk=junk())
         elif kind == "range":
             which = int(rng.integers(0, 3))
@@ -96,10 +118,11 @@ def test_fuzz_100k_frames_exact_rejection_counts():
         elif kind == "late":  # a good, in-sequence frame that sat in a queue for 1..100 s
             data = pedal_payload(good_counter(), int(rng.integers(0, 1001)), int(rng.integers(0, 1001)), junk=junk())
             ts = time.time() - float(rng.uniform(1.0, 100.0))
-        expected[kind] += 1
+        if kind is not None:
+            expected[kind] += 1
         batch.append(can.Message(arbitration_id=fid, is_extended_id=ext, is_error_frame=err, is_remote_frame=rtr,
                                  is_fd=fd, data=data, dlc=dlc, timestamp=ts, check=False))
-        if len(batch) == 2000:
+        if len(batch) >= 2000:
             for m in batch:
                 tx.send(m)
             bridge.poll()
@@ -114,7 +137,8 @@ def test_fuzz_100k_frames_exact_rejection_counts():
 
     print(f"\nfuzz: {N_FRAMES} frames in {elapsed:.1f} s; expected {dict(expected)}; bridge {st['rejected']}, "
           f"accepted {st['accepted']}, lost {st['lost_frames']}")
-    assert st["rx_frames"] == N_FRAMES
+    assert st["rx_frames"] == N_FRAMES + resyncs
+    assert st["counter_resyncs"] == resyncs > 100
     assert st["accepted"] == expected["accepted"]
     for kind in REJECT_KINDS:
         assert st["rejected"][kind] == expected.get(kind, 0), kind
