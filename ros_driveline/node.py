@@ -29,7 +29,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray
@@ -91,6 +91,8 @@ PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None, bool, str]] = 
                None, True, "one of: realtime, lockstep"),
     "input_timeout_s": (0.1, "an input older than this is reported stale in diagnostics, s",
                         (0.001, 3600.0), False, ""),
+    "realtime_priority": (0, "SCHED_FIFO priority 1..99 of the wall-clock pacing thread (needs "
+                          "CAP_SYS_NICE); 0 = normal scheduling", None, True, "0..99"),
     "input_source": ("ros", "where driver inputs come from: ros (topics) or can (can_bridge)",
                      None, True, "one of: ros, can"),
     "can_interface": ("virtual", "python-can interface for input_source=can", None, True, ""),
@@ -174,6 +176,8 @@ class DrivelineNode(Node):
                                     additional_constraints=constraints)
             if rng is not None:
                 d.floating_point_range = _range(*rng)
+            if name == "realtime_priority":
+                d.integer_range = [IntegerRange(from_value=0, to_value=99, step=1)]
             try:
                 value = self.declare_parameter(name, default, d).value
             except (InvalidParameterValueException, InvalidParameterTypeException, ParameterException) as exc:
@@ -312,6 +316,13 @@ class DrivelineNode(Node):
     def _pace_loop(self) -> None:
         """Wall-clock pacing thread: tick at absolute deadlines k * period."""
         period = self.period_s
+        prio = int(self.p["realtime_priority"])
+        if prio > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # this thread only
+                self.get_logger().info(f"pacing thread runs SCHED_FIFO priority {prio}")
+            except (OSError, AttributeError) as exc:
+                self.get_logger().warning(f"realtime_priority {prio} not applied ({exc}); normal scheduling")
         next_t = time.monotonic() + period
         while not self._stop.is_set():
             delay = next_t - time.monotonic()
