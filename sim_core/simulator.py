@@ -161,7 +161,11 @@ class Simulator:
     def set_inputs(self, clutch_pedal: float | None = None, throttle: float | None = None) -> None:
         """Set inputs held from now on; values must be finite and within 0..1."""
         for name, v in (("clutch_pedal", clutch_pedal), ("throttle", throttle)):
-            if v is not None and not (math.isfinite(v) and 0.0 <= v <= 1.0):
+            if v is None:
+                continue
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)):
+                raise ValueError(f"{name} must be a number, got {type(v).__name__}")
+            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
                 raise ValueError(f"{name} must be a finite number within 0..1, got {v!r}")
         if clutch_pedal is not None:
             self._u[K.U_PEDAL] = float(clutch_pedal)
