@@ -16,6 +16,10 @@ import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+# in-process tests import the checkout even when the venv's editable install of the
+# project is missing (the subprocess tests still need `pip install -e .`)
+if str(REPO) not in sys.path:
+    sys.path.insert(0, str(REPO))
 PY = sys.executable
 PORTS = range(54700, 54800)  # this port range
 _port_iter = itertools.cycle(PORTS)

@@ -136,7 +136,7 @@ def test_fuzz_100k_frames_exact_rejection_counts():
     bridge.close()
 
     print(f"\nfuzz: {N_FRAMES} frames in {elapsed:.1f} s; expected {dict(expected)}; bridge {st['rejected']}, "
-          f"accepted {st['accepted']}, lost {st['lost_frames']}")
+          f"accepted {st['accepted']}, lost {st['lost_frames']}, resyncs {st['counter_resyncs']}")
     assert st["rx_frames"] == N_FRAMES + resyncs
     assert st["counter_resyncs"] == resyncs > 100
     assert st["accepted"] == expected["accepted"]
