@@ -6,11 +6,9 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 
-import pytest
 
 from can_bridge.dbc import Database
 from can_bridge.rig import Listener, open_bus, snap_start
