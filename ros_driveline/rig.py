@@ -41,6 +41,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         q.add_argument("--channel", default="vcan0", help="python-can channel (--via can)")
         q.add_argument("--wait", type=float, default=15.0, metavar="S",
                        help="how long to wait for the other side to appear (default 15 s)")
+        q.add_argument("--dbc", metavar="FILE", help="DBC file (--via can; default: the packaged DBC)")
+        q.add_argument("--record", metavar="FILE", help="save CAN frames to .log/.asc/.blf (--via can)")
 
     q = rsub.add_parser("snap-start", help="publish the snap-start manoeuvre: pedal down + throttle, hold, release")
     common(q)

@@ -295,3 +295,28 @@ def test_rig_without_node_fails_clearly(procs):
     rig = procs.start([DRIVELINE, "rig", "snap-start", "--via", "ros", "--wait", "1"])
     assert rig.wait(timeout=30) == 2
     assert "no subscriber" in rig.stderr and "Traceback" not in rig.stderr
+
+
+def test_launch_limiter_off_and_initial_engine_speed(start_node, client):
+    """launch_speed_rpm:=0 -> no 2400 r/min limiter; initial_engine_speed_rpm sets the start."""
+    from sim_core import InitialCondition, Simulator, load_params
+
+    # what the batch simulator says after 1 s of full throttle, pedal down, from 1500 r/min
+    ref = Simulator(load_params(), InitialCondition(engine_speed_rpm=1500.0), governor_speed_rpm=None)
+    ref.set_inputs(clutch_pedal=1.0, throttle=1.0)
+    assert ref.advance(1.0).engine_speed_rpm > 3000.0
+    node = start_node(params={"launch_speed_rpm": "0.0", "initial_engine_speed_rpm": "1500.0"})
+    assert "initial_engine_speed=1500" in node.stderr and "launch_speed=0" in node.stderr
+    client.watch_diagnostics()
+    pub_p = client.node.create_publisher(Float64, "clutch_pedal", 10)
+    pub_t = client.node.create_publisher(Float64, "throttle", 10)
+    client.spin_until(lambda: pub_t.get_subscription_count() > 0, 10, "node subscription")
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end:
+        pub_p.publish(Float64(data=1.0))
+        pub_t.publish(Float64(data=1.0))
+        client.spin(0.02)
+    client.wait_diagnostics(1, timeout=5)
+    _, _, d = client.latest_status(": simulation")
+    assert fnum(d["engine_speed_rpm"]) > 3000.0, d  # far past the 2400 r/min a limiter would hold
+    assert fnum(d["launch_speed_rpm"]) == 0.0
