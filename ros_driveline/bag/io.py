@@ -279,7 +279,7 @@ def read_bag(path: str | Path, *, namespace: str = "", with_outputs: bool = True
     except BagError:
         raise
     except Exception as exc:  # rosbags raises ReaderError, struct/zstd errors, KeyError on bad files
-        raise BagCorruptError(f"{p}: cannot open bag: {_why(exc)}") from None
+        raise BagCorruptError(f"{p}: cannot open bag (truncated or corrupt): {_why(exc)}") from None
 
     try:
         return _read_open(reader, p, namespace, with_outputs)
@@ -441,7 +441,7 @@ def zoh_inputs(rec: Recording, initial_pedal: float = 1.0, initial_throttle: flo
         bad = ~np.isfinite(v) | (v < 0) | (v > 1)
         if np.any(bad):
             i = int(np.argmax(bad))
-            raise BagCorruptError(f"{rec.path}: {name} = {v[i]!r} at t = {t[i]} ns is outside 0..1")
+            raise BagCorruptError(f"{rec.path}: {name} = {float(v[i])!r} at t = {int(t[i])} ns is outside 0..1")
     return t, p, th
 
 

@@ -24,6 +24,9 @@ from .errors import BagError, BagTopicMissingError
 from .io import BagWriter, Channel, Recording, read_bag, stamp_ns, typestore, zoh_inputs
 
 NODE_NAME = "driveline_node"
+# the node must react to each input change within this (DDS + its executor); larger = FAIL
+RESPONSE_DELAY_MAX_S = 0.05
+RESPONSE_SEARCH_S = 0.15
 
 
 class LiveError(BagError):
@@ -332,17 +335,23 @@ class LiveResult:
     recorded: Recording = field(repr=False, default=None)
     t0_ns: int = 0
     notes: list[str] = field(default_factory=list)
+    response_delays_s: list[float] = field(default_factory=list)
+
+    @property
+    def delays_ok(self) -> bool:
+        return all(d <= RESPONSE_DELAY_MAX_S for d in self.response_delays_s)
 
     @property
     def ok(self) -> bool:
-        return self.comparison.ok
+        return self.comparison.ok and self.delays_ok
 
     def as_dict(self) -> dict:
         d = self.comparison.as_dict()
         d.update({"bag": str(self.path), "published": self.published, "received": self.received,
                   "window_s": self.window_s, "late_publishes": self.late_publishes,
                   "max_publish_lateness_ms": self.max_publish_lateness_ms, "reset": self.reset,
-                  "wall_s": self.wall_s, "notes": self.notes})
+                  "wall_s": self.wall_s, "notes": self.notes, "response_delays_s": self.response_delays_s,
+                  "response_delay_max_s": RESPONSE_DELAY_MAX_S, "ok": self.ok})
         return d
 
 
@@ -488,15 +497,30 @@ def live_replay(bag: str | Path, *, namespace: str = "", reset: bool = True, wai
     ch_sched = rel_in[changes]
     ch_delay = (sent_ns[changes] - t0_ns) * 1e-9 - ch_sched
     ch_sent = ch_sched + ch_delay
-    live_vals, live_times = {}, {}
-    for name, ch in live.channels.items():
-        if name not in rec.channels:
-            continue
+
+    def realign(name: str, shifts: np.ndarray | None = None) -> np.ndarray:
+        ch = live.channels[name]
         topic = name.rsplit(".", 2)[0]
         t_live = ch.t_ns if use_stamps else live.log_times.get(topic, ch.t_ns)
         rel = (t_live - t0_ns) * 1e-9
         seg = np.searchsorted(ch_sent, rel, side="right") - 1
         rel = rel - np.where(seg >= 0, ch_delay[np.clip(seg, 0, None)], 0.0)
+        if shifts is not None:  # the node's own response delay after each change
+            seg = np.searchsorted(ch_sched + shifts, rel, side="right") - 1
+            rel = rel - np.where(seg >= 0, shifts[np.clip(seg, 0, None)], 0.0)
+        return rel
+
+    # Then the node's own response delay at each change (DDS delivery + its executor, a
+    # few ms normally, tens of ms when the machine is loaded): the shift that best
+    # overlays the live response on the recorded one in the window after the change.
+    # It is reported and gated on its own (RESPONSE_DELAY_MAX_S); the traces are then
+    # compared after it is taken out.
+    shifts = _response_delays(rec, live, realign, ch_sched, float(end_rel), origin)
+    live_vals, live_times = {}, {}
+    for name, ch in live.channels.items():
+        if name not in rec.channels:
+            continue
+        rel = realign(name, shifts)
         rt = rec.channels[name]
         lo, hi = (rt.t_ns[0] - origin) * 1e-9, (rt.t_ns[-1] - origin) * 1e-9
         sel = (rel >= lo) & (rel <= hi)
@@ -513,13 +537,42 @@ def live_replay(bag: str | Path, *, namespace: str = "", reset: bool = True, wai
                   origin_ns=origin)
     received = {n: live.topics.get(n, ("", 0))[1] for n in (*T.OUTPUT_TOPICS, T.DIAGNOSTICS)}
     res = LiveResult(Path(str(bag)), cmp, len(rel_in) * 2, received, float(end_rel), late, max_late,
-                     reset_result, wall_s, live, rec, t0_ns, notes)
+                     reset_result, wall_s, live, rec, t0_ns, notes, [float(d) for d in shifts])
     if out is not None:
         _save_live_bag(live_bag, Path(out), rec, t0_ns, (sent_ns, pedal, thr), epoch_ns)
     import shutil
 
     shutil.rmtree(tmp, ignore_errors=True)
     return res
+
+
+def _response_delays(rec: Recording, live: Recording, realign, ch_sched: np.ndarray, end_rel: float,
+                     origin: int, step_s: float = 0.00025) -> np.ndarray:
+    """Per input change: the delay d in [-2 ms, RESPONSE_SEARCH_S] minimising the
+    normalised squared difference live(t) - recorded(t - d) over the window after the
+    change (hub torque LH and engine speed, each scaled by its recorded range)."""
+    names = [n for n in (f"{T.WHEEL_LEFT}.torque.y", f"{T.JOINT_STATES}.velocity.J1")
+             if n in live.channels and n in rec.channels]
+    grid = np.arange(-0.002, RESPONSE_SEARCH_S + step_s / 2, step_s)
+    out = np.zeros(len(ch_sched))
+    data = []
+    for n in names:
+        rt = rec.channels[n]
+        tr = (rt.t_ns - origin) * 1e-9
+        rng = float(np.ptp(rt.values)) or 1.0
+        data.append((tr, rt.values, realign(n), live.channels[n].values, rng))
+    for j, tc in enumerate(ch_sched):
+        t_end = min(ch_sched[j + 1] if j + 1 < len(ch_sched) else end_rel, tc + 0.5)
+        cost = np.zeros(len(grid))
+        for tr, yr, tl, yl, rng in data:
+            sel = (tl >= tc) & (tl <= t_end)
+            if sel.sum() < 5:
+                continue
+            t, y = tl[sel], yl[sel]
+            ref = np.interp(t[None, :] - grid[:, None], tr, yr)
+            cost += np.mean((y[None, :] - ref) ** 2, axis=1) / rng**2
+        out[j] = grid[int(np.argmin(cost))] if np.any(cost) else 0.0
+    return out
 
 
 def _save_live_bag(src: Path, dst: Path, rec: Recording, t0_ns: int, sent, origin_ns: int) -> None:
@@ -569,10 +622,17 @@ def live_report(res: LiveResult, verbose: bool = False) -> str:
              f"{res.max_publish_lateness_ms:.1f} ms)",
              "received: " + ", ".join(f"{k} {v}" for k, v in res.received.items())]
     lines += [f"note: {n}" for n in res.notes]
+    if res.response_delays_s:
+        lines.append("node response delay at the input changes: "
+                     + ", ".join(f"{d * 1e3:+.2f} ms" for d in res.response_delays_s)
+                     + f" (limit {RESPONSE_DELAY_MAX_S * 1e3:.0f} ms: {'ok' if res.delays_ok else 'FAIL'}; "
+                       "taken out before the traces are compared)")
     lines.append("tolerances: live (docs/bags.md)\n")
     lines.append(report_text(res.comparison, verbose))
     lines.append(f"\nwall time {res.wall_s:.1f} s")
-    lines.append("PASS" if res.ok else f"FAIL: {len(res.comparison.failed)} channels out of the live tolerance")
+    lines.append("PASS" if res.ok else "FAIL: " + "; ".join(
+        ([f"{len(res.comparison.failed)} channels out of the live tolerance"] if not res.comparison.ok else [])
+        + ([f"node response delay above {RESPONSE_DELAY_MAX_S * 1e3:.0f} ms"] if not res.delays_ok else [])))
     return "\n".join(lines)
 
 

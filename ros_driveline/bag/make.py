@@ -119,7 +119,9 @@ def manoeuvre_from_args(name: str | None, *, clamp_ramp_s: float | None = None, 
         base = replace(REFERENCE["snap_start_nominal"], name=name, description="custom snap-start")
     changes = {k: v for k, v in {"clamp_ramp_s": clamp_ramp_s, "release_s": release_s, "hold_s": hold_s,
                                  "launch_speed_rpm": launch_speed_rpm}.items() if v is not None}
+    flags = {"clamp_ramp_s": "--clamp-ramp", "release_s": "--release-at", "hold_s": "--hold",
+             "launch_speed_rpm": "--launch-speed"}
     for k, v in changes.items():
         if not (v > 0):
-            raise ValueError(f"--{k.replace('_', '-')} must be > 0, got {v!r}")
+            raise ValueError(f"{flags[k]} must be > 0, got {v!r}")
     return replace(base, **changes) if changes else base

@@ -1,0 +1,42 @@
+"""Helpers shared by the bag tests (imported as a plain module: tests/ has no packages)."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from ros_driveline.bag import REFERENCE
+
+# a short snap-start (engine settles by ~0.4 s; released at 0.6 s; 1.4 s after that)
+SHORT = dataclasses.replace(REFERENCE["snap_start_nominal"], name="short_snap", description="short test snap-start",
+                            release_s=0.6, hold_s=1.4)
+
+
+def batch_history(manoeuvre, params=None):
+    """sim_core's own batch replay of the manoeuvre's inputs (the reference the bag
+    contents are checked against: a different code path from the bag writer)."""
+    from sim_core import InitialCondition, InputHistory, load_params, replay
+
+    t_ns, pedal, thr = manoeuvre.input_samples()
+    return replay(InputHistory(t_ns * 1e-9, pedal, thr), params if params is not None else load_params(),
+                  initial=InitialCondition(engine_speed_rpm=manoeuvre.idle_rpm),
+                  governor_speed_rpm=manoeuvre.launch_speed_rpm, until_s=manoeuvre.duration_s,
+                  record_interval_s=1e-3)
+
+
+def nominal_mu() -> float:
+    from sim_core import load_params
+
+    return load_params().clutch.mu_kinetic
+
+
+def copy_bag(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def peak(values: np.ndarray) -> float:
+    return float(values[np.argmax(np.abs(values))])

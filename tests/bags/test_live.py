@@ -1,0 +1,175 @@
+"""Live replay through the real node (ros_driveline/node.py) started as a separate
+process, and `bag record` of a running node. DDS on localhost, own ROS_DOMAIN_IDs
+from the bags range 70-99 (claimed with file locks), processes killed by PID."""
+from __future__ import annotations
+
+import fcntl
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from bag_helpers import SHORT
+
+pytest.importorskip("rclpy")
+
+from ros_driveline.bag import check_bag, read_bag  # noqa: E402
+from ros_driveline.bag import topics as T  # noqa: E402
+from ros_driveline.bag.cli import main  # noqa: E402
+
+pytestmark = [pytest.mark.ros, pytest.mark.slow]
+HEADLINE = (f"{T.WHEEL_LEFT}.torque.y", f"{T.WHEEL_RIGHT}.torque.y")
+
+
+def _claim_domains(n=2):
+    got = []
+    for d in range(70, 100):
+        f = open(f"/tmp/ros_driveline_bags_domain_{d}.lock", "w")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        got.append((d, f))
+        if len(got) == n:
+            return got
+    pytest.skip("no free ROS_DOMAIN_ID in 70-99")
+
+
+@pytest.fixture(scope="module")
+def domains():
+    got = _claim_domains(2)
+    yield [d for d, _ in got]
+    for _, f in got:
+        f.close()
+
+
+@pytest.fixture(scope="module")
+def ros_env(domains):
+    saved = dict(os.environ)
+    for k in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE", "ROS_STATIC_PEERS",
+              "ROS_LOCALHOST_ONLY"):
+        os.environ.pop(k, None)
+    os.environ.update(ROS_DOMAIN_ID=str(domains[0]), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                      PYTHONUNBUFFERED="1")
+    yield dict(os.environ)
+    os.environ.clear()
+    os.environ.update(saved)
+
+
+@pytest.fixture(scope="module")
+def node(ros_env):
+    """driveline_node with its defaults (reference vehicle, launch limiter 2400 r/min)."""
+    try:
+        import ros_driveline.node  # noqa: F401
+    except Exception as exc:  # the node is another helper's work
+        pytest.skip(f"ros_driveline.node not importable: {exc!r}")
+    p = subprocess.Popen([sys.executable, "-m", "ros_driveline.node"], env=ros_env, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    yield p
+    # the node runs in its own session: signal its whole process group (our child and
+    # anything it spawned), by the group id we created
+    if p.poll() is None:
+        os.killpg(p.pid, signal.SIGINT)
+        try:
+            p.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(timeout=5)
+            subprocess.run([os.path.join(os.path.dirname(sys.executable), "fastdds"), "shm", "clean"],
+                           capture_output=True, timeout=30)
+    try:
+        os.killpg(p.pid, 0)
+        os.killpg(p.pid, signal.SIGKILL)  # a straggler in the group
+    except ProcessLookupError:
+        pass
+
+
+def test_live_replay_through_node(node, short_bag, tmp_path, capsys):
+    out = tmp_path / "live"
+    t0 = time.monotonic()
+    code = main(["replay", str(short_bag), "--live", "--out", str(out), "--plot", str(tmp_path), "--wait", "30"])
+    text = capsys.readouterr().out
+    assert node.poll() is None, "the node died"
+    assert code == 0, text
+    assert "PASS" in text and "tolerances: live" in text
+    assert time.monotonic() - t0 < 60
+    assert (tmp_path / "short_snap_live_overlay.png").stat().st_size > 10_000
+    # what the node answered, against the batch simulation recorded in the bag
+    live = read_bag(out)
+    ref = read_bag(short_bag)
+    assert live.metadata["source"] == "live-replay"
+    n_expected = int(SHORT.duration_s * 1000)
+    assert live.topics[T.WHEEL_LEFT][1] > 0.5 * n_expected  # most ticks arrived
+    assert live.topics[T.DIAGNOSTICS][1] >= 1
+    for name in HEADLINE:
+        lv = live.channels[name].values
+        rv = ref.channels[name].values
+        p_live, p_ref = lv[np.argmax(np.abs(lv))], rv[np.argmax(np.abs(rv))]
+        assert abs(p_live - p_ref) <= 0.05 * abs(p_ref), (name, p_live, p_ref)
+    # the live bag replays in lock-step through sim_core within the live tolerance
+    res = check_bag(out)
+    assert res.comparison.mode == "live"
+    assert res.ok, [r.failures for r in res.comparison.failed]
+
+
+def test_record_running_node(node, ros_env, tmp_path):
+    """`bag record` (a separate process) while this test drives the node: pedal down,
+    throttle 0.4 from 0.3 s on. The recording replays in lock-step within the live
+    tolerance (inputs at their receive times, outputs at the node's stamps)."""
+    import rclpy
+    from rclpy.node import Node
+    from std_msgs.msg import Float64
+
+    out = tmp_path / "rec"
+    ready = tmp_path / "ready"
+    rec_p = subprocess.Popen([sys.executable, "-m", "ros_driveline.bag", "record", str(out), "--duration", "2.0",
+                              "--reset", "--wait", "30", "--ready-file", str(ready)], env=ros_env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        n = Node("bag_test_driver", context=ctx)
+        pubs = [n.create_publisher(Float64, name, 10) for name in ("clutch_pedal", "throttle")]
+        end = time.monotonic() + 40
+        while not ready.exists():
+            assert rec_p.poll() is None, rec_p.communicate()
+            assert time.monotonic() < end, "recorder not ready"
+            time.sleep(0.01)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 1.5:
+            k = time.monotonic() - t0
+            for p, v in zip(pubs, (1.0, 0.4 if k > 0.3 else 0.0)):
+                p.publish(Float64(data=v))
+            time.sleep(0.005)
+        n.destroy_node()
+    finally:
+        ctx.try_shutdown()
+        try:
+            so, se = rec_p.communicate(timeout=60)
+        finally:
+            if rec_p.poll() is None:
+                rec_p.kill()
+    assert rec_p.returncode == 0, se
+    rec = read_bag(out)
+    assert rec.metadata["source"] == "record"
+    assert rec.metadata["node_parameters"]["launch_speed_rpm"] == 2400.0
+    assert rec.topics[T.JOINT_STATES][1] > 500 and rec.topics[T.THROTTLE][1] > 100
+    assert rec.joint_names and len(rec.channels) == 43
+    j1 = rec.channels[f"{T.JOINT_STATES}.velocity.J1"].values
+    assert j1[-1] > 1.3 * j1[0]  # the throttle revved the engine
+    res = check_bag(out)
+    assert res.comparison.mode == "live"
+    assert res.ok, [r.failures for r in res.comparison.failed]
+
+
+def test_no_node_answering(domains, ros_env, short_bag, capsys, monkeypatch):
+    monkeypatch.setenv("ROS_DOMAIN_ID", str(domains[1]))  # nobody there
+    t0 = time.monotonic()
+    assert main(["replay", str(short_bag), "--live", "--wait", "1.5"]) == 2
+    err = capsys.readouterr().err
+    assert "is driveline_node running" in err or "recorder failed" in err
+    assert time.monotonic() - t0 < 30
