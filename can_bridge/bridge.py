@@ -48,6 +48,8 @@ PEDAL_SIGNALS = ("VEH_ClutchPedal", "VEH_AccelPedal", "VEH_GearSelected", "VEH_B
 INTERFACES = ("virtual", "remote", "socketcan")
 # after a counter jump, this many consecutive (+1) frames re-synchronise (AUTOSAR E2E's SyncCounter idea)
 COUNTER_SYNC_FRAMES = 2
+# consecutive can.CanOperationError on send (e.g. buffer full) before the bus counts as gone
+TX_FAILS_BEFORE_RECONNECT = 50
 # receive time stamps this far off the wall clock are from another clock domain: unusable
 _TS_PLAUSIBLE_S = 3600.0
 
@@ -115,6 +117,7 @@ class _Link:
         self._closed = False
         self._factory = bus_factory or self._open
         self._was_up = False
+        self._tx_fail_streak = 0
 
     def _open(self) -> can.BusABC:
         kw: dict[str, Any] = {}
@@ -207,15 +210,18 @@ class _Link:
             return False
         try:
             self.bus.send(msg, timeout=0.0)
+            self._tx_fail_streak = 0
             return True
         except can.CanOperationError as exc:
-            # ENOBUFS (tx queue full) and friends: drop this frame, keep the bus
-            if getattr(exc, "error_code", None) == 105:
-                self.last_error = f"send: {exc}"
-                return False
-            self._fail(exc, during="send")
+            # transmit buffer full (ENOBUFS), no ACK yet, ...: drop this frame and keep
+            # the bus, unless sending keeps failing (interface down): then reconnect
+            self._tx_fail_streak += 1
+            self.last_error = f"send: {exc}"
+            if self._tx_fail_streak >= TX_FAILS_BEFORE_RECONNECT:
+                self._tx_fail_streak = 0
+                self._fail(exc, during="send")
             return False
-        except Exception as exc:
+        except Exception as exc:  # connection gone (remote), socket closed, ...
             self._fail(exc, during="send")
             return False
 

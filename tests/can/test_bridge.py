@@ -264,3 +264,39 @@ def test_counter_jump_resynchronises_on_two_consecutive_frames(rig):
     bridge.poll()
     assert bridge.rejected["counter"] == 2 and bridge.accepted == 3 and bridge.resyncs == 1
     assert bridge.latest_inputs == pytest.approx((0.5, 0.5)) and bridge.lost_frames == 0
+
+
+class FullBus(FlakyBus):
+    """send() raises CanOperationError (transmit buffer full) while ``full``."""
+
+    full = False
+
+    def send(self, msg, timeout=None):
+        if type(self).full:
+            raise can.CanOperationError("Transmit buffer full")
+        self.sent.append(msg)
+
+
+def test_full_transmit_buffer_drops_frames_but_keeps_the_bus():
+    from can_bridge.bridge import TX_FAILS_BEFORE_RECONNECT
+    from sim_core import Simulator, load_params
+
+    FlakyBus.instances, FlakyBus.broken, FlakyBus.opens, FlakyBus.refuse = [], False, 0, False
+    FullBus.full = True
+    bridge = CanBridge("virtual", "unused", bus_factory=FullBus)
+    out = Simulator(load_params()).output()
+    try:
+        n_tx = len(bridge._tx)
+        bridge.publish(out, 0.0)  # a few failures in a row: dropped, bus still up
+        st = bridge.status()
+        assert st["tx_dropped"] == n_tx < TX_FAILS_BEFORE_RECONNECT and st["bus_state"] == "up"
+        FullBus.full = False
+        bridge.publish(out, 1.0)
+        assert bridge.tx_frames == n_tx
+        FullBus.full = True  # keeps failing: then the bus counts as gone and is reopened
+        for k in range(TX_FAILS_BEFORE_RECONNECT):
+            bridge.publish(out, 2.0 + k)
+        assert bridge.status()["bus_errors"] == 1
+    finally:
+        FullBus.full = False
+        bridge.close()

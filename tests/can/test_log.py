@@ -59,7 +59,14 @@ def test_record_of_a_replay_equals_the_original(tmp_path, src, dst):
     out = str(tmp_path / f"again{dst}")
     done = threading.Event()
     n_rec = []
-    th = threading.Thread(target=lambda: n_rec.append(record(rx, out, stop=done, max_frames=len(msgs))))
+
+    def rec():
+        try:
+            n_rec.append(record(rx, out, stop=done, max_frames=len(msgs)))
+        except BaseException as exc:  # surfaced by the assertion below
+            n_rec.append(repr(exc))
+
+    th = threading.Thread(target=rec)
     th.start()
     try:
         time.sleep(0.05)
