@@ -11,8 +11,8 @@ Measures, over the measurement window (after a short warm-up):
   (minimum of receive time - sample time over the first and the last second, which
   removes the transport delay); drift_node_ms: the node's own figure at the end;
 - latency_ms: median time from publishing a throttle step (pedal down, engine near
-  idle) to the first joint_states message whose engine net torque shows it (+/-50 N m);
-  p99 and max too. A throttle step is used because the engine torque answers within
+  idle) to the receipt of the wheel_torque/left message of the first tick that reflects
+  it (found by that tick's joint_states: engine net torque past 50 N m); p99 and max too. A throttle step is used because the engine torque answers within
   one 10 us step, so the figure is transport + pacing, not physics;
 - cpu_percent: the node process's CPU time over the window, % of one core;
 - overruns / late_ticks: counted by the node during the window;
@@ -77,14 +77,15 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run(duration: float, warmup: float, quiet: bool, rt_priority: int = 0) -> dict:
+def run(duration: float, warmup: float, quiet: bool, rt_priority: int = 0, chrt: int = 0) -> dict:
     domain, lock = claim_domain()
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     for k in ("ROS_STATIC_PEERS", "FASTRTPS_DEFAULT_PROFILES_FILE"):
         os.environ.pop(k, None)
     base = baseline_jitter()
     log = tempfile.NamedTemporaryFile("w+", prefix="bench_node_", suffix=".log", delete=False)
-    node = subprocess.Popen([str(VENV_BIN / "driveline_node"), "--ros-args", "-p", "publish_rate_hz:=1000.0",
+    prefix = ["chrt", "-f", str(chrt)] if chrt else []
+    node = subprocess.Popen(prefix + [str(VENV_BIN / "driveline_node"), "--ros-args", "-p", "publish_rate_hz:=1000.0",
                              "-p", f"realtime_priority:={rt_priority}"],
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
@@ -118,16 +119,19 @@ def measure(node, duration, warmup, base, domain, quiet) -> dict:
     ex.add_node(n)
     clock = n.get_clock()
     st = {"measuring": False, "stamps": [], "offsets": [], "diag": None, "throttle": 0.0,
-          "edge": None, "lat": [], "next_edge": None}
+          "edge": None, "lat": [], "next_edge": None, "torque_recv": {}, "pending": []}
 
     def now() -> float:
         return clock.now().nanoseconds * 1e-9
 
     def on_torque(m: WrenchStamped) -> None:
         if st["measuring"]:
-            t = m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+            recv = now()
+            ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            t = ns * 1e-9
             st["stamps"].append(t)
-            st["offsets"].append((now(), now() - t))
+            st["offsets"].append((recv, recv - t))
+            st["torque_recv"][ns] = recv
 
     def on_joints(m: JointState) -> None:
         e = st["edge"]
@@ -136,7 +140,10 @@ def measure(node, duration, warmup, base, domain, quiet) -> dict:
         t_pub, up = e
         effort = m.effort[0]
         if (up and effort > EFFORT_THRESHOLD_NM) or (not up and effort < EFFORT_THRESHOLD_NM):
-            st["lat"].append(now() - t_pub)
+            # the tick that reflects the step: its wheel-torque message (same stamp) is the
+            # one that counts; it was published just before this joint_states message
+            ns = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+            st["pending"].append((t_pub, ns, now()))
             st["edge"] = None
 
     def on_diag(m: DiagnosticArray) -> None:
@@ -191,6 +198,8 @@ def measure(node, duration, warmup, base, domain, quiet) -> dict:
     n.destroy_node()
     rclpy.shutdown()
 
+    for t_pub, ns, joints_recv in st["pending"]:
+        st["lat"].append(st["torque_recv"].get(ns, joints_recv) - t_pub)
     stamps = st["stamps"]
     iv = [b - a for a, b in zip(stamps, stamps[1:])]
     jit = [abs(x - PERIOD_S) for x in iv]
@@ -229,10 +238,12 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON line")
     ap.add_argument("--rt-priority", type=int, default=0, metavar="N",
                     help="start the node with realtime_priority:=N (SCHED_FIFO pacing thread; default 0 = off)")
+    ap.add_argument("--chrt", type=int, default=0, metavar="N",
+                    help="start the whole node process under `chrt -f N` (every thread SCHED_FIFO; default off)")
     a = ap.parse_args(argv)
     if not a.duration > 0:
         ap.error("--duration must be > 0")
-    r = run(a.duration, a.warmup, a.json, a.rt_priority)
+    r = run(a.duration, a.warmup, a.json, a.rt_priority, a.chrt)
     if a.json:
         print(json.dumps({k: (round(v, 4) if isinstance(v, float) and math.isfinite(v) else
                               (None if isinstance(v, float) else v)) for k, v in r.items()}))
