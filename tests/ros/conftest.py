@@ -20,6 +20,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
+if str(REPO) not in sys.path:  # import the working tree even while the editable install is redone
+    sys.path.insert(0, str(REPO))
 VENV_BIN = Path(sys.executable).parent
 PY = sys.executable
 NODE_EXE = str(VENV_BIN / "driveline_node")

@@ -66,21 +66,42 @@ def test_percentile_nearest_rank():
     assert math.isnan(percentile([], 50))
 
 
-def test_rig_via_can_without_can_bridge_exits_2(monkeypatch, capsys):
-    from sim_core import cli
+def rig_main(argv: list[str]) -> int:
+    """`driveline rig ...` as sim_core.cli.main runs it (without the installed entry points)."""
+    import argparse
 
+    from sim_core.cli import CommandError
+
+    from ros_driveline import rig
+
+    parser = argparse.ArgumentParser(prog="driveline")
+    rig.register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except CommandError as exc:
+        print(f"driveline {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def test_rig_is_a_registered_driveline_command():
+    from importlib.metadata import entry_points
+
+    eps = {ep.name: ep.value for ep in entry_points(group="driveline.commands")}
+    assert eps.get("rig") == "ros_driveline.rig:register"
+
+
+def test_rig_via_can_without_can_bridge_exits_2(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "can_bridge.rig", None)  # import fails
-    assert cli.main(["rig", "snap-start", "--via", "can", "--interface", "virtual", "--channel", "x"]) == 2
+    assert rig_main(["rig", "snap-start", "--via", "can", "--interface", "virtual", "--channel", "x"]) == 2
     assert "can_bridge.rig" in capsys.readouterr().err
-    assert cli.main(["rig", "listen", "--via", "can"]) == 2
+    assert rig_main(["rig", "listen", "--via", "can"]) == 2
 
 
 def test_rig_rejects_bad_arguments(capsys):
-    from sim_core import cli
-
-    assert cli.main(["rig", "snap-start", "--hold", "-1"]) == 2
-    assert cli.main(["rig", "snap-start", "--throttle", "1.5"]) == 2
-    assert cli.main(["rig", "listen", "--duration", "0"]) == 2
+    assert rig_main(["rig", "snap-start", "--hold", "-1"]) == 2
+    assert rig_main(["rig", "snap-start", "--throttle", "1.5"]) == 2
+    assert rig_main(["rig", "listen", "--duration", "0"]) == 2
 
 
 def test_launch_file_is_standard():
