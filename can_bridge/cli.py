@@ -99,10 +99,20 @@ def cmd_can_sim(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m can_bridge.cli ...`` == ``driveline can-sim ...``."""
-    from sim_core.cli import main as driveline_main
+    """``python -m can_bridge.cli ...`` == ``driveline can-sim ...`` (without needing the
+    installed entry point)."""
+    from sim_core.cli import CommandError
+    from sim_core.params import ParameterError
 
-    return driveline_main(["can-sim", *(argv if argv is not None else sys.argv[1:])])
+    parser = argparse.ArgumentParser(prog="python -m can_bridge.cli")
+    sub = parser.add_subparsers(dest="command")
+    register(sub)
+    args = parser.parse_args(["can-sim", *(argv if argv is not None else sys.argv[1:])])
+    try:
+        return int(args.func(args) or 0)
+    except (ParameterError, CommandError, FileNotFoundError) as exc:
+        print(f"can-sim: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

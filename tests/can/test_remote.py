@@ -15,12 +15,11 @@ from can_bridge.rig import Listener, open_bus, snap_start
 from conftest import PY, REPO, RemoteServer, assert_only_timing_rejections, batch_peaks, history_from_sent
 
 TOL = 0.05
-DRIVELINE = str(__import__("pathlib").Path(PY).parent / "driveline")
 
 
 def start_can_sim(url: str, summary: str, extra=()) -> subprocess.Popen:
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    return subprocess.Popen([DRIVELINE, "can-sim", "--interface", "remote", "--channel", url,
+    env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
+    return subprocess.Popen([PY, "-m", "can_bridge.cli", "--interface", "remote", "--channel", url,
                              "--summary", summary, "--status-interval", "0.5", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=REPO)
 
@@ -125,6 +124,7 @@ def test_can_sim_sigterm_and_bad_arguments(tmp_path):
         assert json.loads(open(tmp_path / "s.json").read())["bridge"]["bus_state"] in ("up", "closed")
     finally:
         srv.stop()
-    r = subprocess.run([DRIVELINE, "can-sim", "--interface", "remote", "--channel", srv.url,
-                        "--input-timeout", "-1"], capture_output=True, text=True, timeout=60)
+    r = subprocess.run([PY, "-m", "can_bridge.cli", "--interface", "remote", "--channel", srv.url,
+                        "--input-timeout", "-1"], capture_output=True, text=True, timeout=60,
+                       env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert r.returncode == 2 and "input-timeout" in r.stderr
