@@ -181,3 +181,65 @@ def plot_overlay(res: CheckResult, out_dir: str | Path, label: str = "replay") -
     fig.savefig(f, dpi=110)
     plt.close(fig)
     return f
+
+
+# -- tolerance audit ---------------------------------------------------------------------------
+NOISE_KEYS = ("clutch.mu_kinetic", "left.halfshaft_stiffness_nm_per_rad", "engine.inertia_kg_m2")
+
+
+def _param_value(params, key: str) -> float:
+    from sim_core.params import to_dict
+
+    node = to_dict(params)
+    for part in key.split("."):
+        node = node[part]
+    return float(node)
+
+
+def noise_study(path: str | Path, *, keys=NOISE_KEYS, eps=(1e-12, 1e-9, 1e-7), changes=(0.001, 0.005)) -> dict:
+    """How the check's verdicts respond to parameter perturbations.
+
+    ``eps``: relative perturbations at floating-point-noise level -- every gated channel
+    must stay within tolerance (ratio < 1), else the tolerance is brittle across
+    machines. ``changes``: physical changes (0.1 %, 0.5 %) -- the check should fail.
+    Ratios are error / allowance, the worst of trace, peak and peak-time per channel.
+    """
+    rec = read_bag(path)
+    rec.require(REQUIRED)
+    base = replay_setup(rec)
+    noise: dict[str, float] = {}
+    caught = []
+    for key in keys:
+        v = _param_value(base.params, key)
+        for e in eps:
+            res = check_bag(path, overrides={key: v * (1 + e)})
+            for r in res.comparison.results:
+                if r.gate:
+                    noise[r.channel] = max(noise.get(r.channel, 0.0), r.worst_ratio)
+        for c in changes:
+            res = check_bag(path, overrides={key: v * (1 - c)})
+            caught.append({"key": key, "change": -c, "failed": not res.ok,
+                           "headline_ratio": max(res.comparison.result(h).worst_ratio
+                                                 for h in (f"{T.WHEEL_LEFT}.torque.y", f"{T.WHEEL_RIGHT}.torque.y"))})
+    worst = max(noise.items(), key=lambda kv: kv[1]) if noise else ("", 0.0)
+    return {"bag": str(path), "keys": list(keys), "eps": list(eps), "noise_ratio": noise,
+            "worst_noise": {"channel": worst[0], "ratio": worst[1]},
+            "changes": caught, "ok": worst[1] < 1.0}
+
+
+def noise_text(d: dict) -> str:
+    lines = [f"bag: {d['bag']}",
+             f"perturbations at floating-point level: {', '.join(f'{e:g}' for e in d['eps'])} of "
+             f"{', '.join(d['keys'])}",
+             f"{'channel':<34} {'worst error / allowance':>24}"]
+    for ch, r in sorted(d["noise_ratio"].items(), key=lambda kv: -kv[1])[:12]:
+        lines.append(f"{ch:<34} {r:>24.3g}")
+    lines.append(f"... {max(0, len(d['noise_ratio']) - 12)} more gated channels below that")
+    w = d["worst_noise"]
+    lines.append(f"worst: {w['channel']} at {w['ratio']:.3g} of its allowance "
+                 f"({'ok: margin %.1fx' % (1 / w['ratio']) if 0 < w['ratio'] < 1 else 'ok' if w['ratio'] == 0 else 'TOO TIGHT'})")
+    lines.append("physical changes (the check must fail):")
+    for c in d["changes"]:
+        lines.append(f"  {c['key']} {c['change'] * 100:+.1f} %: {'caught' if c['failed'] else 'NOT caught'} "
+                     f"(hub torque at {c['headline_ratio']:.3g} of its allowance)")
+    return "\n".join(lines)

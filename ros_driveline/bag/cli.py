@@ -78,6 +78,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--json", action="store_true")
     q.set_defaults(func=cmd_replay)
 
+    n = bag.add_parser("noise", help="audit the --check tolerances: perturb parameters at floating-point level "
+                                     "(must pass) and by 0.1/0.5 %% (should fail)")
+    n.add_argument("bags", nargs="+", metavar="BAG")
+    n.add_argument("--json", action="store_true")
+    n.set_defaults(func=cmd_noise)
+
     e = bag.add_parser("export", help="CSV tables and PNG plots of a bag")
     e.add_argument("bag")
     e.add_argument("--out", metavar="DIR", default=None, help="output folder (default: ./BAGNAME_export)")
@@ -261,6 +267,18 @@ def _replay_live(args, bags) -> int:
     if args.json:
         print_json(out if len(out) > 1 else out[0])
     return worst
+
+
+@_guard
+def cmd_noise(args) -> int:
+    from .check import noise_study, noise_text
+
+    out = [noise_study(p) for p in expand_bags(args.bags)]
+    if args.json:
+        print_json(out)
+    else:
+        print("\n\n".join(noise_text(d) for d in out))
+    return 0 if all(d["ok"] for d in out) else 1
 
 
 @_guard

@@ -30,39 +30,62 @@ class Tol:
     tube_s: float = 0.0  # > 0: trace error = distance outside the recorded trace's range within +-tube_s
 
 
+# Inertias whose motion is dominated by gear-lash rattle (gearbox J4-J6, differential
+# J7, inboard joints J8): chaotic, so a perturbation at floating-point level (1e-12 of a
+# parameter) already changes their velocity trace by ~10 % and their net torques by
+# ~100 % -- measured with `driveline bag noise` (docs/bags.md). Net torques of every
+# inertia between the clutch plate and the hub (J2-J9) rattle the same way.
+RATTLE_VELOCITY = ("J4", "J5", "J6", "J7", "J8L", "J8R")
+SMOOTH_EFFORT = ("J1", "J10L", "J10R")
+
+
 def _kind(channel: str) -> str:
     if channel.endswith("torque.y"):
         return "hub_torque"
     if channel.endswith("force.x"):
         return "tyre_force"
-    return channel.split(".")[1]  # position | velocity | effort
+    field_, joint = channel.split(".")[1:3]
+    if field_ == "velocity" and joint in RATTLE_VELOCITY:
+        return "velocity_rattle"
+    if field_ == "effort" and joint not in SMOOTH_EFFORT:
+        return "effort_rattle"
+    return field_  # position | velocity | effort
 
 
-# Deterministic lock-step replay on the same code + parameters reproduces every sample
-# bit for bit; these bounds only absorb floating-point differences between machines /
-# numba builds, and are tight enough that a ~0.5 % change of a physical parameter fails.
+NOT_GATED = dict(trace_rtol=1.0, peak_rtol=1.0, peak_shift_s=10.0, atol=1.0, gate=False)
+
+# Deterministic lock-step replay reproduces every sample bit for bit on the same
+# machine, code and parameters. Across machines (another CPU, numba or LLVM version)
+# floating-point rounding differs at 1e-16, and the gear rattle amplifies it; the bounds
+# are set from the measured response to 1e-12..1e-7 parameter perturbations (the worst
+# gated channel reaches ~0.3 of its allowance: `driveline bag noise bags`), and a 0.5 %
+# change of clutch mu_k or engine inertia fails on every reference bag, a 1 % change of
+# a halfshaft stiffness too (docs/bags.md has the measurements).
 STRICT = {
-    "hub_torque": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=0.01),
-    "tyre_force": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=0.05),
-    "position": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=1e-6),
-    "velocity": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=1e-5),
-    "effort": Tol(trace_rtol=0.005, peak_rtol=0.001, peak_shift_s=0.001, atol=0.01),
+    "hub_torque": Tol(trace_rtol=0.05, peak_rtol=0.001, peak_shift_s=0.001, atol=0.01),
+    "tyre_force": Tol(trace_rtol=0.01, peak_rtol=0.001, peak_shift_s=0.001, atol=0.05),
+    "position": Tol(trace_rtol=1e-4, peak_rtol=1e-4, peak_shift_s=0.001, atol=1e-6),
+    "velocity": Tol(trace_rtol=0.01, peak_rtol=0.001, peak_shift_s=0.001, atol=1e-5),
+    "velocity_rattle": Tol(trace_rtol=0.5, peak_rtol=0.05, peak_shift_s=10.0, atol=1e-3),
+    "effort": Tol(trace_rtol=0.05, peak_rtol=0.001, peak_shift_s=0.001, atol=0.01),
+    "effort_rattle": Tol(**NOT_GATED),
 }
 
 # Live replay through the real-time node: inputs reach it with DDS latency (median
 # 0.2-0.3 ms, p99 ~1.4 ms, outliers of tens of ms on a loaded machine) and outputs are
-# sampled at its tick instants. Peaks must agree within 5 % (the node issue's acceptance
-# figure) and 20 ms; every trace must stay within 10 % of its range of the "tube" the
-# recorded trace spans over +-20 ms (so a latency below 20 ms is not counted as an
-# amplitude error on the steep rise after the release). Net torques (effort) carry
-# modes far above the 500 Hz Nyquist limit of 1 kHz sampling, so sample by sample they
-# are not comparable between runs with different sample instants: reported, not gated.
+# sampled at its tick instants; the node's response delay at each input change is
+# measured and taken out first (gated on its own, live.RESPONSE_DELAY_MAX_S). Peaks must
+# then agree within 5 % (the node issue's acceptance figure) and 20 ms; every trace must
+# stay within 10 % of its range of the "tube" the recorded trace spans over +-20 ms.
+# Rattling channels are gated as loosely as in STRICT, or not at all.
 LIVE = {
     "hub_torque": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=1.0, tube_s=0.02),
     "tyre_force": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=5.0, tube_s=0.02),
     "position": Tol(trace_rtol=0.05, peak_rtol=0.05, peak_shift_s=0.02, atol=0.01, tube_s=0.02),
     "velocity": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=0.5, tube_s=0.02),
-    "effort": Tol(trace_rtol=1.0, peak_rtol=1.0, peak_shift_s=1.0, atol=1.0, gate=False),
+    "velocity_rattle": Tol(trace_rtol=0.5, peak_rtol=0.05, peak_shift_s=10.0, atol=0.5, tube_s=0.02),
+    "effort": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=1.0, tube_s=0.02),
+    "effort_rattle": Tol(**NOT_GATED),
 }
 
 TOLERANCES = {"strict": STRICT, "live": LIVE}

@@ -114,3 +114,13 @@ def test_folder_of_bags(tmp_path, short_bag, capsys):
     copy_bag(short_bag, tmp_path / "b")
     assert main(["replay", str(tmp_path), "--check"]) == 0
     assert "2 bags: all PASS" in capsys.readouterr().out
+
+
+def test_tolerances_survive_floating_point_noise_and_catch_changes(short_bag):
+    """Perturbing a parameter at floating-point level (what another CPU or numba build
+    does to the rounding) must not fail the check; a 1 % change must."""
+    from ros_driveline.bag.check import noise_study
+
+    d = noise_study(short_bag, keys=("clutch.mu_kinetic",), eps=(1e-12, 1e-9), changes=(0.01,))
+    assert d["ok"], d["worst_noise"]
+    assert all(c["failed"] for c in d["changes"]), d["changes"]
