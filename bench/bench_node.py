@@ -85,9 +85,12 @@ def run(duration: float, warmup: float, quiet: bool, rt_priority: int = 0, chrt:
     base = baseline_jitter()
     log = tempfile.NamedTemporaryFile("w+", prefix="bench_node_", suffix=".log", delete=False)
     prefix = ["chrt", "-f", str(chrt)] if chrt else []
-    node = subprocess.Popen(prefix + [str(VENV_BIN / "driveline_node"), "--ros-args", "-p", "publish_rate_hz:=1000.0",
+    exe = VENV_BIN / "driveline_node"  # the console script; the module if it is being reinstalled
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "ros_driveline.node"]
+    node = subprocess.Popen(prefix + cmd + ["--ros-args", "-p", "publish_rate_hz:=1000.0",
                              "-p", f"realtime_priority:={rt_priority}"],
-                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+                            stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                            cwd=str(Path(__file__).resolve().parents[1]))
     try:
         return measure(node, duration, warmup, base, domain, quiet)
     finally:
