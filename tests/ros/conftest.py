@@ -158,7 +158,10 @@ def start_node(procs):
 
     def start(*ros_args: str, params: dict | None = None, exe: str = NODE_EXE, ready: bool = True,
               env: dict | None = None, cwd: str | None = None) -> Proc:
-        args = [exe, "--ros-args", "--log-level", "driveline_node:=info"]
+        head = [exe]
+        if exe == NODE_EXE and not Path(exe).exists():  # console script mid-reinstall: the module
+            head = [PY, "-m", "ros_driveline.node"]
+        args = head + ["--ros-args", "--log-level", "driveline_node:=info"]
         for k, v in (params or {}).items():
             args += ["-p", f"{k}:={v}"]
         args += list(ros_args)
