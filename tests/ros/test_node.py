@@ -320,3 +320,41 @@ def test_launch_limiter_off_and_initial_engine_speed(start_node, client):
     _, _, d = client.latest_status(": simulation")
     assert fnum(d["engine_speed_rpm"]) > 3000.0, d  # far past the 2400 r/min a limiter would hold
     assert fnum(d["launch_speed_rpm"]) == 0.0
+
+
+def test_parameters_have_descriptors_and_read_only(start_node, client):
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import DescribeParameters, SetParameters
+
+    start_node()
+
+    def call(srv_type, name, req):
+        cli = client.node.create_client(srv_type, name)
+        assert cli.wait_for_service(timeout_sec=10.0), name
+        fut = cli.call_async(req)
+        client.spin_until(fut.done, 10, name)
+        return fut.result()
+
+    names = ["publish_rate_hz", "input_timeout_s", "pacing", "launch_speed_rpm", "initial_engine_speed_rpm",
+             "input_source", "can_interface", "can_channel", "can_dbc", "vehicle_params_file", "realtime_priority"]
+    res = call(DescribeParameters, "/driveline_node/describe_parameters", DescribeParameters.Request(names=names))
+    desc = {d.name: d for d in res.descriptors}
+    assert set(desc) == set(names)
+    for d in desc.values():
+        assert d.description, d.name
+    rate = desc["publish_rate_hz"]
+    assert rate.read_only and rate.floating_point_range[0].from_value == 1.0
+    assert rate.floating_point_range[0].to_value == 5000.0
+    assert not desc["input_timeout_s"].read_only and desc["pacing"].read_only
+
+    def set_double(name, v):
+        p = Parameter(name=name, value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v))
+        return call(SetParameters, "/driveline_node/set_parameters", SetParameters.Request(parameters=[p])).results[0]
+
+    assert not set_double("publish_rate_hz", 10.0).successful  # read-only
+    assert not set_double("input_timeout_s", -1.0).successful  # out of range
+    assert set_double("input_timeout_s", 5.0).successful  # live
+    client.watch_diagnostics()
+    client.wait_diagnostics(1, timeout=5)
+    _, _, d = client.latest_status(": inputs")
+    assert fnum(d["input_timeout_s"]) == 5.0
