@@ -174,7 +174,7 @@ def test_clean_shutdown_on_signal(start_node, sig):
     node = start_node()
     time.sleep(1.0)
     os.kill(node.pid, sig)
-    assert node.wait(timeout=10) == 0
+    assert node.wait(timeout=10) == 0, node.stdout + node.stderr
     assert "shut down after" in node.stderr
     assert "Traceback" not in node.stderr and "Traceback" not in node.stdout
 
