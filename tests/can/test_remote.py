@@ -59,10 +59,11 @@ def stop(proc: subprocess.Popen, sig=signal.SIGINT) -> int:
 def test_can_sim_across_processes_and_bus_gone_and_back(tmp_path):
     srv = RemoteServer().start()
     summary = str(tmp_path / "summary.json")
-    sim = start_can_sim(srv.url, summary)
-    err = LineReader(sim.stderr)
+    sim = None
     bus = None
     try:
+        sim = start_can_sim(srv.url, summary)
+        err = LineReader(sim.stderr)
         err.wait_for("bus up", 30)
         db = Database()
         bus = open_bus("remote", srv.url)
@@ -94,7 +95,7 @@ def test_can_sim_across_processes_and_bus_gone_and_back(tmp_path):
     finally:
         if bus is not None:
             bus.shutdown()
-        rc = stop(sim)
+        rc = stop(sim) if sim is not None else None
         srv.stop()
     assert rc == 0, "\n".join(err.lines[-20:])
     s = json.loads(open(summary).read())
@@ -116,6 +117,7 @@ def test_can_sim_across_processes_and_bus_gone_and_back(tmp_path):
 
 def test_can_sim_sigterm_and_bad_arguments(tmp_path):
     srv = RemoteServer().start()
+    sim = None
     try:
         sim = start_can_sim(srv.url, str(tmp_path / "s.json"))
         err = LineReader(sim.stderr)
@@ -123,6 +125,8 @@ def test_can_sim_sigterm_and_bad_arguments(tmp_path):
         assert stop(sim, signal.SIGTERM) == 0
         assert json.loads(open(tmp_path / "s.json").read())["bridge"]["bus_state"] in ("up", "closed")
     finally:
+        if sim is not None:
+            stop(sim, signal.SIGKILL)
         srv.stop()
     r = subprocess.run([PY, "-m", "can_bridge.cli", "--interface", "remote", "--channel", srv.url,
                         "--input-timeout", "-1"], capture_output=True, text=True, timeout=60,

@@ -94,12 +94,16 @@ class WheelTorques:
 
 
 def test_node_input_source_can(ros_env):
-    if not Path(NODE_EXE).exists():
-        pytest.skip("driveline_node is not installed")
+    # the installed console script; the module itself while the venv is being reinstalled
+    exe = [NODE_EXE] if Path(NODE_EXE).exists() else [sys.executable, "-m", "ros_driveline.node"]
     srv = RemoteServer().start()
-    node = subprocess.Popen([NODE_EXE, "--ros-args", "-p", "input_source:=can", "-p", "can_interface:=remote",
-                             "-p", f"can_channel:={srv.url}"], env=ros_env, cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    try:
+        node = subprocess.Popen([*exe, "--ros-args", "-p", "input_source:=can", "-p", "can_interface:=remote",
+                                 "-p", f"can_channel:={srv.url}"], env=ros_env, cwd=REPO, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    except BaseException:
+        srv.stop()
+        raise
     lines: list[str] = []
     threading.Thread(target=lambda: [lines.append(x) for x in node.stdout], daemon=True).start()
     ros = None
