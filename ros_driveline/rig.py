@@ -370,3 +370,21 @@ def _ros_listen(args: argparse.Namespace) -> int:
         for f in result.get("files", []):
             print(f"wrote {f}")
     return 0 if result["samples"] else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m ros_driveline.rig snap-start|listen ...``: the same as ``driveline rig ...``."""
+    parser = argparse.ArgumentParser(prog="driveline")
+    register(parser.add_subparsers(dest="command"))
+    args = parser.parse_args(["rig"] + list(sys.argv[1:] if argv is None else argv))
+    try:
+        return int(args.func(args) or 0)
+    except CommandError as exc:
+        print(f"driveline rig: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

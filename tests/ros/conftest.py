@@ -26,6 +26,11 @@ VENV_BIN = Path(sys.executable).parent
 PY = sys.executable
 NODE_EXE = str(VENV_BIN / "driveline_node")
 DRIVELINE = str(VENV_BIN / "driveline")
+
+
+def rig_cmd() -> list[str]:
+    """`driveline rig`; the module while the editable install is being redone by someone."""
+    return [DRIVELINE, "rig"] if Path(DRIVELINE).exists() else [PY, "-m", "ros_driveline.rig"]
 DOMAIN_RANGE = range(10, 40)
 
 rclpy = pytest.importorskip("rclpy")

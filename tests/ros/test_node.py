@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import DRIVELINE, fnum
+from conftest import fnum, rig_cmd
 
 pytestmark = pytest.mark.ros
 
@@ -32,11 +32,11 @@ def test_snap_start_over_topics_matches_batch_replay(start_node, procs, tmp_path
     from ros_driveline.rig import read_inputs_csv
 
     node = start_node()
-    listen = procs.start([DRIVELINE, "rig", "listen", "--json", "--out", tmp_path, "--after-release", "1.5",
+    listen = procs.start(rig_cmd() + ["listen", "--json", "--out", tmp_path, "--after-release", "1.5",
                           "--duration", "40"])
     listen.wait_for("listen: recording", timeout=30)
     time.sleep(1.0)  # the listener's subscriptions match before the manoeuvre starts
-    rig = procs.start([DRIVELINE, "rig", "snap-start", "--hold", "2.0", "--after", "1.6"])
+    rig = procs.start(rig_cmd() + ["snap-start", "--hold", "2.0", "--after", "1.6"])
     assert rig.wait(timeout=40) == 0, rig.stderr
     assert listen.wait(timeout=30) == 0, listen.stderr
     assert node.alive()
@@ -292,7 +292,7 @@ def test_use_sim_time_follows_clock_topic(start_node, client):
 
 
 def test_rig_without_node_fails_clearly(procs):
-    rig = procs.start([DRIVELINE, "rig", "snap-start", "--via", "ros", "--wait", "1"])
+    rig = procs.start(rig_cmd() + ["snap-start", "--via", "ros", "--wait", "1"])
     assert rig.wait(timeout=30) == 2
     assert "no subscriber" in rig.stderr and "Traceback" not in rig.stderr
 
