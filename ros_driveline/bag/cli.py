@@ -75,8 +75,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("--no-reset", action="store_true", help="--live: do not call the node's ~/reset first")
     q.add_argument("--out", metavar="BAG", help="--live: also write what was sent and answered to this bag")
     q.add_argument("--wait", type=float, default=10.0, metavar="S", help="--live: how long to wait for the node")
+    q.add_argument("--force", action="store_true",
+                   help="--live: replay even when the node runs another parameter set than the bag's")
     q.add_argument("--json", action="store_true")
     q.set_defaults(func=cmd_replay)
+
+    pp = bag.add_parser("params", help="the parameter set a bag was made with, as a parameter file "
+                                       "(e.g. for the node's vehicle_params_file)")
+    pp.add_argument("bag")
+    pp.add_argument("--out", metavar="FILE", help="write it here (default: print)")
+    pp.set_defaults(func=cmd_params)
 
     n = bag.add_parser("noise", help="audit the --check tolerances: perturb parameters at floating-point level "
                                      "(must pass) and by 0.1/0.5 %% (should fail)")
@@ -253,7 +261,7 @@ def _replay_live(args, bags) -> int:
     out = []
     for path in bags:
         res = live_replay(path, namespace=args.namespace, reset=not args.no_reset, wait_s=args.wait,
-                          out=args.out, update=True if args.out else False)
+                          out=args.out, update=True if args.out else False, force=args.force)
         files = [str(live_plot(res, args.plot))] if args.plot else []
         if args.json:
             out.append({**res.as_dict(), "files": files})
@@ -279,6 +287,29 @@ def cmd_noise(args) -> int:
     else:
         print("\n\n".join(noise_text(d) for d in out))
     return 0 if all(d["ok"] for d in out) else 1
+
+
+@_guard
+def cmd_params(args) -> int:
+    import yaml
+
+    from .errors import BagMetadataError
+    from .io import read_bag
+
+    rec = read_bag(args.bag, with_outputs=False)
+    meta = rec.metadata or {}
+    pm = meta.get("params") or {}
+    if "set" not in pm:
+        raise BagMetadataError(f"{args.bag}: no parameter set in the bag (no metadata note)")
+    text = (f"# parameter set of {args.bag} (sha256 {pm.get('sha256')}), made from {pm.get('source')}"
+            + (f" with overrides {pm.get('overrides')}" if pm.get("overrides") else "") + "\n"
+            + yaml.safe_dump(pm["set"], sort_keys=False))
+    if args.out:
+        Path(args.out).write_text(text)
+        print(f"wrote {args.out}")
+    else:
+        print(text, end="")
+    return 0
 
 
 @_guard

@@ -76,15 +76,17 @@ STRICT = {
 # sampled at its tick instants; the node's response delay at each input change is
 # measured and taken out first (gated on its own, live.RESPONSE_DELAY_MAX_S). Peaks must
 # then agree within 5 % (the node issue's acceptance figure) and 20 ms; every trace must
-# stay within 10 % of its range of the "tube" the recorded trace spans over +-20 ms.
-# Rattling channels are gated as loosely as in STRICT, or not at all.
+# stay within 10 % of its range of the "tube" the recorded trace spans over +-20 ms
+# (net torques of the engine and tyre belts: 50 %, they step with the inputs and are
+# sampled at other instants). Rattling channels are gated as loosely as in STRICT, or
+# not at all.
 LIVE = {
     "hub_torque": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=1.0, tube_s=0.02),
     "tyre_force": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=5.0, tube_s=0.02),
     "position": Tol(trace_rtol=0.05, peak_rtol=0.05, peak_shift_s=0.02, atol=0.01, tube_s=0.02),
     "velocity": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=0.5, tube_s=0.02),
     "velocity_rattle": Tol(trace_rtol=0.5, peak_rtol=0.05, peak_shift_s=10.0, atol=0.5, tube_s=0.02),
-    "effort": Tol(trace_rtol=0.10, peak_rtol=0.05, peak_shift_s=0.02, atol=1.0, tube_s=0.02),
+    "effort": Tol(trace_rtol=0.5, peak_rtol=0.05, peak_shift_s=0.02, atol=1.0, tube_s=0.02),
     "effort_rattle": Tol(**NOT_GATED),
 }
 

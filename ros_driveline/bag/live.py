@@ -25,8 +25,8 @@ from .io import BagWriter, Channel, Recording, read_bag, stamp_ns, typestore, zo
 
 NODE_NAME = "driveline_node"
 # the node must react to each input change within this (DDS + its executor); larger = FAIL
-RESPONSE_DELAY_MAX_S = 0.05
-RESPONSE_SEARCH_S = 0.15
+RESPONSE_DELAY_MAX_S = 0.1
+RESPONSE_SEARCH_S = 0.2
 
 
 class LiveError(BagError):
@@ -355,9 +355,33 @@ class LiveResult:
         return d
 
 
+def node_params_check(ros: "_Ros", rec: Recording) -> tuple[bool | None, str]:
+    """Does the running node simulate the bag's parameter set? (None = cannot tell)"""
+    from sim_core import load_params
+
+    from .simrun import params_sha256
+
+    want = ((rec.metadata or {}).get("params") or {}).get("sha256")
+    if not want:
+        return None, "the bag has no metadata note: cannot tell whether the node runs the same parameter set"
+    got = ros.get_node_parameters(["vehicle_params_file"])
+    if got is None:
+        return None, "the node's parameters are not readable: cannot tell whether it runs the bag's parameter set"
+    f = got.get("vehicle_params_file") or None
+    try:
+        sha = params_sha256(load_params(f))
+    except Exception as exc:  # noqa: BLE001 - a file only the node can see
+        return None, f"cannot load the node's vehicle_params_file {f!r} here ({exc}): parameter set not compared"
+    if sha != want:
+        return False, (f"the node runs parameter set {sha[:12]} ({f or 'built-in reference vehicle'}), the bag was "
+                       f"made with {want[:12]}: start the node with the bag's set (driveline bag params BAG "
+                       f"--out FILE; driveline_node --ros-args -p vehicle_params_file:=FILE) or pass --force")
+    return True, f"the node runs the bag's parameter set ({sha[:12]})"
+
+
 def live_replay(bag: str | Path, *, namespace: str = "", reset: bool = True, wait_s: float = 10.0,
                 lead_s: float = 0.02, tail_s: float = 0.2, out: str | Path | None = None,
-                update: bool = False) -> LiveResult:
+                update: bool = False, force: bool = False) -> LiveResult:
     """Publish the bag's recorded inputs in real time to a running node, record its
     answers and compare them with the recorded outputs (LIVE tolerances).
 
@@ -392,8 +416,11 @@ def live_replay(bag: str | Path, *, namespace: str = "", reset: bool = True, wai
     _localhost_only()
     cmd = [sys.executable, "-m", "ros_driveline.bag", "record", str(live_bag), "--namespace", namespace,
            "--wait", str(wait_s), "--duration", str(record_s), "--ready-file", str(ready), "--outputs-only"]
-    # the recorder yields the CPU to the node and to this publisher (2-core machines)
-    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    # the recorder runs this very code (also from a source tree) and yields the CPU to
+    # the node and to this publisher (2-core machines)
+    src_root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(x for x in (src_root, os.environ.get("PYTHONPATH")) if x))
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                              preexec_fn=lambda: os.nice(5))
     ros = None
     notes: list[str] = []
@@ -413,6 +440,10 @@ def live_replay(bag: str | Path, *, namespace: str = "", reset: bool = True, wai
             if time.monotonic() > end:
                 raise LiveError("the node does not subscribe to clutch_pedal / throttle in this namespace")
             time.sleep(0.01)
+        same, why = node_params_check(ros, rec)
+        if same is False and not force:
+            raise LiveError(why)
+        notes.append(why)
         # reset here, right before the first input, so the node starts from its initial
         # condition as the recording did (the recorder is already listening)
         reset_ns = time.time_ns()

@@ -4,9 +4,17 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import sys
+
 import numpy as np
 
-from ros_driveline.bag import REFERENCE
+REPO = Path(__file__).resolve().parents[2]
+try:  # the editable install can vanish for a moment while another test re-installs it
+    import ros_driveline.bag  # noqa: F401
+except ModuleNotFoundError:
+    sys.path.insert(0, str(REPO))
+
+from ros_driveline.bag import REFERENCE  # noqa: E402
 
 # a short snap-start (engine settles by ~0.4 s; released at 0.6 s; 1.4 s after that)
 SHORT = dataclasses.replace(REFERENCE["snap_start_nominal"], name="short_snap", description="short test snap-start",

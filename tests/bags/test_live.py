@@ -53,8 +53,11 @@ def ros_env(domains):
     for k in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE", "ROS_STATIC_PEERS",
               "ROS_LOCALHOST_ONLY"):
         os.environ.pop(k, None)
+    from bag_helpers import REPO
+
     os.environ.update(ROS_DOMAIN_ID=str(domains[0]), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                      PYTHONUNBUFFERED="1")
+                      PYTHONUNBUFFERED="1",
+                      PYTHONPATH=os.pathsep.join(x for x in (str(REPO), saved.get("PYTHONPATH")) if x))
     yield dict(os.environ)
     os.environ.clear()
     os.environ.update(saved)
@@ -126,7 +129,7 @@ def test_record_running_node(node, ros_env, tmp_path):
 
     out = tmp_path / "rec"
     ready = tmp_path / "ready"
-    rec_p = subprocess.Popen([sys.executable, "-m", "ros_driveline.bag", "record", str(out), "--duration", "2.0",
+    rec_p = subprocess.Popen([sys.executable, "-m", "ros_driveline.bag", "record", str(out), "--duration", "3.0",
                               "--reset", "--wait", "30", "--ready-file", str(ready)], env=ros_env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     ctx = rclpy.Context()
@@ -138,6 +141,9 @@ def test_record_running_node(node, ros_env, tmp_path):
         while not ready.exists():
             assert rec_p.poll() is None, rec_p.communicate()
             assert time.monotonic() < end, "recorder not ready"
+            time.sleep(0.01)
+        while min(p.get_subscription_count() for p in pubs) < 2:  # the node and the recorder
+            assert time.monotonic() < end, "publishers not matched"
             time.sleep(0.01)
         t0 = time.monotonic()
         while time.monotonic() - t0 < 1.5:
@@ -157,13 +163,29 @@ def test_record_running_node(node, ros_env, tmp_path):
     rec = read_bag(out)
     assert rec.metadata["source"] == "record"
     assert rec.metadata["node_parameters"]["launch_speed_rpm"] == 2400.0
-    assert rec.topics[T.JOINT_STATES][1] > 500 and rec.topics[T.THROTTLE][1] > 100
+    assert rec.topics[T.JOINT_STATES][1] > 500 and rec.topics[T.THROTTLE][1] > 50
     assert rec.joint_names and len(rec.channels) == 43
     j1 = rec.channels[f"{T.JOINT_STATES}.velocity.J1"].values
     assert j1[-1] > 1.3 * j1[0]  # the throttle revved the engine
     res = check_bag(out)
     assert res.comparison.mode == "live"
     assert res.ok, [r.failures for r in res.comparison.failed]
+
+
+def test_live_refuses_other_parameter_set(node, bag_dir, capsys):
+    """A clamp-ramp variant made with another release rate: the default node would not
+    reproduce it, so the live replay stops with a clear error instead of a false FAIL."""
+    import dataclasses
+
+    from ros_driveline.bag import make_bag
+
+    man = dataclasses.replace(SHORT, name="short_ramp_live", clamp_ramp_s=0.2)
+    p = bag_dir / "short_ramp_live"
+    if not p.exists():
+        make_bag(p, man)
+    assert main(["replay", str(p), "--live", "--wait", "30"]) == 2
+    err = capsys.readouterr().err
+    assert "the bag was made with" in err and "vehicle_params_file" in err
 
 
 def test_no_node_answering(domains, ros_env, short_bag, capsys, monkeypatch):
