@@ -12,6 +12,7 @@ and sends fresh frames (new time stamps), so the bridge's checks see them as liv
 from __future__ import annotations
 
 import argparse
+import copy
 import json
 import sys
 import threading
@@ -30,6 +31,18 @@ def _check_suffix(path: str) -> None:
         raise ValueError(f"{path}: unsupported log format (use one of {', '.join(SUFFIXES)})")
 
 
+def loggable(msg: can.Message) -> can.Message:
+    """The message with a channel every writer can store: BLF/ASC keep a small channel
+    number taken from the trailing digits of the name (vcan0 -> 0); a name whose digits
+    do not fit (e.g. a virtual bus called 'bus-123456') is written as the default."""
+    ch = can.util.channel2int(msg.channel)
+    if ch is None or 0 <= ch < 255:
+        return msg
+    m = copy.copy(msg)
+    m.channel = None
+    return m
+
+
 def read_log(path: str) -> list[can.Message]:
     """Every frame of a log file, in file order."""
     _check_suffix(path)
@@ -44,7 +57,7 @@ def write_log(path: str, messages: Iterable[can.Message]) -> int:
     n = 0
     with can.Logger(path) as writer:
         for m in messages:
-            writer.on_message_received(m)
+            writer.on_message_received(loggable(m))
             n += 1
     return n
 
@@ -63,7 +76,7 @@ def record(bus: can.BusABC, path: str, *, duration_s: float | None = None, ids: 
             msg = bus.recv(timeout=0.05)
             if msg is None or (ids is not None and msg.arbitration_id not in ids):
                 continue
-            writer.on_message_received(msg)
+            writer.on_message_received(loggable(msg))
             n += 1
             if max_frames is not None and n >= max_frames:
                 break

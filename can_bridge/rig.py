@@ -90,8 +90,10 @@ class Listener:
 
     def record(self, msg: can.Message) -> None:
         if self.recorder is not None:
+            from .log import loggable
+
             with self._rec_lock:
-                self.recorder.on_message_received(msg)
+                self.recorder.on_message_received(loggable(msg))
 
     def _run(self) -> None:
         while not self._stop.is_set():

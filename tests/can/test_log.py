@@ -97,3 +97,22 @@ def test_shipped_snap_start_log_is_the_nominal_manoeuvre():
 def test_unsupported_suffix_is_refused(tmp_path):
     with pytest.raises(ValueError):
         write_log(str(tmp_path / "x.csv"), [])
+
+
+@pytest.mark.parametrize("suffix", FORMATS)
+def test_any_channel_name_can_be_recorded(tmp_path, suffix):
+    """python-can's BLF writer takes a channel number from the name's trailing digits;
+    a virtual bus named e.g. 'bench-987654' must not break the recording."""
+    ch = f"bench-{987654}"
+    rx = can.Bus(interface="virtual", channel=ch)
+    tx = can.Bus(interface="virtual", channel=ch)
+    try:
+        for i in range(5):
+            tx.send(can.Message(arbitration_id=0x100 + i, is_extended_id=False, data=bytes([i] * 8)))
+        n = record(rx, str(tmp_path / f"x{suffix}"), max_frames=5, duration_s=5)
+    finally:
+        rx.shutdown()
+        tx.shutdown()
+    assert n == 5
+    back = read_log(str(tmp_path / f"x{suffix}"))
+    assert [m.arbitration_id for m in back] == [0x100 + i for i in range(5)]
