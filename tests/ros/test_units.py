@@ -124,3 +124,23 @@ def test_params_yaml_matches_declared_parameters():
         default = PARAMETERS[name][0]
         assert type(value) is type(default), name  # a float stays a float (rclpy types are strict)
         assert value == default, name
+
+
+def test_package_xml_is_valid_ament_python():
+    import warnings
+
+    catkin_pkg = pytest.importorskip("catkin_pkg.package")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # an e-mail catkin_pkg dislikes only warns: make it fail
+        pkg = catkin_pkg.parse_package(str(REPO / "package.xml"))
+        pkg.validate()
+    assert pkg.name == "ros_driveline" and pkg.package_format == 3
+    assert pkg.get_build_type() == "ament_python"
+    deps = {d.name for d in pkg.exec_depends}
+    assert {"rclpy", "std_msgs", "geometry_msgs", "sensor_msgs", "diagnostic_msgs"} <= deps
+    import tomllib
+
+    version = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
+    assert pkg.version == version
+    assert (REPO / "resource" / "ros_driveline").is_file()
+    assert "install_scripts=$base/lib/ros_driveline" in (REPO / "setup.cfg").read_text()
