@@ -21,6 +21,8 @@ LOG = [PY, "-m", "can_bridge.log"]
 
 def test_driveline_entry_points_are_registered():
     """`driveline can-sim` / `driveline can-log` (needs `pip install -e .`)."""
+    assert Path(DRIVELINE).exists(), ("the venv has no `driveline` script: run `.venv/bin/pip install --no-deps -e .` "
+                                      "(a concurrent `pip install --prefix` of this project uninstalls it)")
     r = run(DRIVELINE, "can-sim", "--help")
     assert r.returncode == 0 and "--interface" in r.stdout and "--launch-speed" in r.stdout, r.stderr
     r = run(DRIVELINE, "can-log", "--help")
