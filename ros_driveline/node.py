@@ -349,6 +349,8 @@ class DrivelineNode(Node):
     def _tick(self) -> None:
         start = time.perf_counter()
         if self.error is not None or self.sim is None:
+            if self.bridge is not None and self.out is not None and self.error.startswith("simulation"):
+                self._can_report_divergence()
             return
         now = self.now_s()
         if now <= 0.0:  # use_sim_time and no /clock yet
@@ -395,6 +397,16 @@ class DrivelineNode(Node):
                 self._warn_throttled("can-pub", f"CAN bridge publish failed: {exc!r}")
         self.stats.tick(start, time.perf_counter(), self.sim.time_s - t_before)
 
+    def _can_report_divergence(self) -> None:
+        """Keep the CAN outputs coming with the diverged flag set (the bus sees the error)."""
+        try:
+            self.bridge.diverged = True
+            self.bridge.poll()
+            self.bridge.publish(self.out, self.now_s())
+        except Exception as exc:
+            self.bridge_errors += 1
+            self._warn_throttled("can-pub", f"CAN bridge publish failed: {exc!r}")
+
     def _enter_divergence(self, exc: Exception) -> None:
         self.divergences += 1
         self.error = f"simulation diverged: {exc} (call ~/reset to restart)"
@@ -438,6 +450,8 @@ class DrivelineNode(Node):
         self.last_clock_s = None
         self.tick_clock_s = None
         self.error = None
+        if self.bridge is not None:
+            self.bridge.diverged = False
         response.success = True
         response.message = "simulation reset to the initial condition"
         self.get_logger().info(response.message)
