@@ -41,6 +41,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after this long (default: run until SIGINT)")
     p.add_argument("--status-interval", type=float, default=1.0, metavar="S",
                    help="status line period on stderr; 0 = none (default: %(default)s)")
+    p.add_argument("--serve", type=int, metavar="PORT",
+                   help="also serve this simulator's bus to other processes: a python-can-remote server on "
+                        "127.0.0.1:PORT in this process (clients: --interface remote --channel "
+                        "ws://127.0.0.1:PORT/); --interface/--channel are then ignored")
     p.add_argument("--summary", metavar="FILE", help="write a JSON summary at exit (counters, applied inputs, start time)")
     p.add_argument("--json", action="store_true", help="print the exit summary as JSON on stdout")
     p.set_defaults(func=cmd_can_sim)
@@ -59,9 +63,18 @@ def cmd_can_sim(args: argparse.Namespace) -> int:
     if not args.channel:
         raise CommandError("--channel is required")
     params = params_from_args(args)
+    server = None
+    if args.serve is not None:
+        if not 1 <= args.serve <= 65535:
+            raise CommandError("--serve needs a TCP port 1..65535")
+        args.interface, args.channel = "virtual", f"can-sim-serve-{args.serve}"
+        server = _start_server(args.serve, args.channel)
     try:
         bridge = CanBridge(args.interface, args.channel, dbc=args.dbc, input_timeout_s=args.input_timeout, params=params)
     except ValueError as exc:
+        if server is not None:
+            server.shutdown()
+            server.server_close()
         raise CommandError(str(exc)) from None
     try:
         rt = RealTimeSim(bridge, params, launch_speed_rpm=args.launch_speed, tick_s=args.tick,
@@ -71,6 +84,10 @@ def cmd_can_sim(args: argparse.Namespace) -> int:
               f"{'' if st['bus_state'] == 'up' else ' (' + str(st['last_bus_error']) + '; retrying)'}; "
               f"DBC {bridge.db.path}; launch limiter {args.launch_speed:g} r/min; Ctrl-C to stop",
               file=sys.stderr, flush=True)
+        if server is not None:
+            print(f"can-sim: serving the bus on ws://127.0.0.1:{args.serve}/ (python-can-remote; "
+                  f"e.g. driveline rig snap-start --via can --interface remote --channel ws://127.0.0.1:{args.serve}/)",
+                  file=sys.stderr, flush=True)
 
         def on_signal(signum, frame):  # noqa: ARG001
             rt.stop()
@@ -95,7 +112,27 @@ def cmd_can_sim(args: argparse.Namespace) -> int:
                   f"rejected {b['rejected_total']} {b['rejected']}; tx {b['tx_frames']}", file=sys.stderr)
     finally:
         bridge.close()
+        if server is not None:
+            server.shutdown()
+            server.server_close()
     return 0
+
+
+def _start_server(port: int, channel: str):
+    """A python-can-remote server on 127.0.0.1 serving the in-process virtual bus."""
+    import logging
+    import threading
+
+    from can_remote import RemoteServer
+    from sim_core.cli import CommandError
+
+    logging.getLogger("can_remote").setLevel(logging.WARNING)
+    try:
+        server = RemoteServer("127.0.0.1", port, interface="virtual", channel=channel)
+    except OSError as exc:
+        raise CommandError(f"--serve {port}: cannot listen on 127.0.0.1:{port}: {exc}") from None
+    threading.Thread(target=server.serve_forever, name="can-remote-server", daemon=True).start()
+    return server
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -132,3 +132,38 @@ def test_can_sim_sigterm_and_bad_arguments(tmp_path):
                         "--input-timeout", "-1"], capture_output=True, text=True, timeout=60,
                        env=dict(os.environ, PYTHONPATH=str(REPO)))
     assert r.returncode == 2 and "input-timeout" in r.stderr
+
+
+def test_can_sim_serve_makes_it_two_processes(tmp_path):
+    """``can-sim --serve PORT``: the python-can-remote server inside can-sim."""
+    from conftest import free_port
+
+    port = free_port()
+    url = f"ws://127.0.0.1:{port}/"
+    env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
+    sim = subprocess.Popen([PY, "-m", "can_bridge.cli", "--serve", str(port), "--summary", str(tmp_path / "s.json"),
+                            "--status-interval", "0.5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                           env=env, cwd=REPO)
+    err = LineReader(sim.stderr)
+    bus = None
+    try:
+        err.wait_for("serving the bus on " + url, 30)
+        db = Database()
+        bus = open_bus("remote", url)
+        listener = Listener(bus, db).start()
+        t_end = time.monotonic() + 10
+        while listener.good == 0 and time.monotonic() < t_end:
+            time.sleep(0.02)
+        sent = snap_start(bus, db, hold_s=0.5, after_s=0.5)
+        time.sleep(0.1)
+        listener.stop()
+    finally:
+        if bus is not None:
+            bus.shutdown()
+        rc = stop(sim)
+    assert rc == 0, "\n".join(err.lines[-20:])
+    st = json.loads(open(tmp_path / "s.json").read())["bridge"]
+    assert sent["frames_sent"] == 100 and st["rx_frames"] == 100
+    assert_only_timing_rejections(st)
+    assert listener.good > 300 and listener.bad == {k: 0 for k in listener.bad}
+    assert listener.peaks()["lh"]["peak_torque_nm"] > 500  # the release drove the wheels
