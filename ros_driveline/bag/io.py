@@ -25,7 +25,6 @@ compressed and the file stays a plain ``.mcap`` that every reader opens.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
@@ -443,7 +442,3 @@ def zoh_inputs(rec: Recording, initial_pedal: float = 1.0, initial_throttle: flo
             i = int(np.argmax(bad))
             raise BagCorruptError(f"{rec.path}: {name} = {float(v[i])!r} at t = {int(t[i])} ns is outside 0..1")
     return t, p, th
-
-
-def _finite(x: float) -> bool:
-    return isinstance(x, float) and math.isfinite(x)

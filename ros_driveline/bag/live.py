@@ -20,7 +20,7 @@ import numpy as np
 
 from . import topics as T
 from .compare import Comparison, compare
-from .errors import BagError, BagTopicMissingError
+from .errors import BagError
 from .io import BagWriter, Channel, Recording, read_bag, stamp_ns, typestore, zoh_inputs
 
 NODE_NAME = "driveline_node"
@@ -190,43 +190,6 @@ def _wait_for_outputs(sink: _Sink, timeout_s: float, what: str) -> None:
     raise LiveError(f"no messages on {what} within {timeout_s:g} s: is driveline_node running in this "
                     f"ROS_DOMAIN_ID ({os.environ.get('ROS_DOMAIN_ID', '0')}) and namespace, discovery on "
                     f"localhost (ROS_AUTOMATIC_DISCOVERY_RANGE={os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE')})?")
-
-
-def _recording_from_rows(rows: dict[str, list[tuple[int, bytes]]], path: Path) -> Recording:
-    """Decode raw live messages into a Recording (outputs at their header stamps)."""
-    ts = typestore()
-    rec = Recording(path=path, topics={})
-    for name in T.INPUT_TOPICS:
-        r = rows.get(name, [])
-        rec.inputs[name] = Channel(np.array([t for t, _ in r], dtype=np.int64),
-                                   np.array([ts.deserialize_cdr(b, T.FLOAT64).data for _, b in r], dtype=np.float64))
-    for name in (T.WHEEL_LEFT, T.WHEEL_RIGHT):
-        r = rows.get(name, [])
-        rec.topics[name] = (T.WRENCH_STAMPED, len(r))
-        if not r:
-            continue
-        msgs = [ts.deserialize_cdr(b, T.WRENCH_STAMPED) for _, b in r]
-        t = np.array([stamp_ns(m.header.stamp) for m in msgs], dtype=np.int64)
-        order = np.argsort(t, kind="stable")
-        t = t[order]
-        rec.stamps[name] = t
-        rec.log_times[name] = np.array([r[i][0] for i in order], dtype=np.int64)
-        rec.channels[f"{name}.torque.y"] = Channel(t, np.array([msgs[i].wrench.torque.y for i in order]))
-        rec.channels[f"{name}.force.x"] = Channel(t, np.array([msgs[i].wrench.force.x for i in order]))
-    r = rows.get(T.JOINT_STATES, [])
-    rec.topics[T.JOINT_STATES] = (T.JOINT_STATE, len(r))
-    if r:
-        msgs = [ts.deserialize_cdr(b, T.JOINT_STATE) for _, b in r]
-        t = np.array([stamp_ns(m.header.stamp) for m in msgs], dtype=np.int64)
-        order = np.argsort(t, kind="stable")
-        t = t[order]
-        rec.joint_names = list(msgs[0].name)
-        rec.stamps[T.JOINT_STATES] = t
-        for fld in ("position", "velocity", "effort"):
-            arr = np.array([np.asarray(getattr(msgs[i], fld), dtype=np.float64) for i in order])
-            for j, jn in enumerate(rec.joint_names):
-                rec.channels[f"{T.JOINT_STATES}.{fld}.{jn}"] = Channel(t, arr[:, j].copy())
-    return rec
 
 
 # -- bag record -----------------------------------------------------------------------------------
@@ -701,4 +664,4 @@ def live_plot(res: LiveResult, out_dir: str | Path) -> Path:
     return f
 
 
-__all__ = ["LiveError", "record", "live_replay", "live_report", "live_plot", "BagTopicMissingError"]
+__all__ = ["LiveError", "record", "live_replay", "live_report", "live_plot", "node_params_check"]

@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from bag_helpers import SHORT
 
 from ros_driveline.bag import check_bag, read_bag
 from ros_driveline.bag import topics as T
