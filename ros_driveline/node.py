@@ -117,6 +117,9 @@ class DrivelineNode(Node):
         self.bridge = None
         self._warn = Throttle(WARN_PERIOD_S)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._lock = threading.Lock()  # the simulation, the input queue and the statistics
+        self._stop = threading.Event()
+        self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
 
         self._declare_parameters()
         self.period_s = 1.0 / self.p["publish_rate_hz"]
@@ -131,6 +134,7 @@ class DrivelineNode(Node):
         self._w_published = 0
         self.divergences = 0
         self.bridge_errors = 0
+        self.reordered_inputs = 0
         self.out = None
 
         self._build_simulator()
@@ -147,11 +151,8 @@ class DrivelineNode(Node):
         # deadlines (an rclpy timer in the executor costs more CPU than the physics and
         # skips late ticks); with use_sim_time, a timer on the node clock follows /clock.
         # Either way each tick advances by the clock time elapsed (see _tick).
-        self._lock = threading.Lock()
-        self._stop = threading.Event()
         self.timer = None
         self._thread = None
-        self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
         if self.use_sim_time:
             self.timer = self.create_timer(self.period_s, self._tick_guarded)
         else:
@@ -236,11 +237,13 @@ class DrivelineNode(Node):
         self.pub_right = self.create_publisher(WrenchStamped, "wheel_torque/right", OUTPUT_QOS)
         self.pub_joints = self.create_publisher(JointState, "joint_states", OUTPUT_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", DIAG_QOS)
+        self._input_subs = []
         if self.p["input_source"] == "ros":  # with input_source=can the topics are not read
             self.sub_pedal = self.create_subscription(
-                Float64, "clutch_pedal", lambda m: self._on_input("clutch_pedal", m), INPUT_QOS)
+                Float64, "clutch_pedal", lambda m, info: self._on_input("clutch_pedal", m, info), INPUT_QOS)
             self.sub_throttle = self.create_subscription(
-                Float64, "throttle", lambda m: self._on_input("throttle", m), INPUT_QOS)
+                Float64, "throttle", lambda m, info: self._on_input("throttle", m, info), INPUT_QOS)
+            self._input_subs = [("clutch_pedal", self.sub_pedal), ("throttle", self.sub_throttle)]
         self.srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self._msg_left = WrenchStamped()
         self._msg_left.header.frame_id = FRAME_LEFT
@@ -268,21 +271,55 @@ class DrivelineNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     # -- inputs ----------------------------------------------------------------------------
-    def _on_input(self, name: str, msg: Float64) -> None:
+    # Inputs are taken by the tick itself (_drain_inputs, so an executor held up by a busy
+    # machine cannot delay them) and by the executor's callbacks (whichever is first), and
+    # stamped with the middleware's reception time (system clock) - or, with use_sim_time,
+    # the node clock when taken.
+    def _on_input(self, name: str, msg: Float64, info: dict | None = None) -> None:
+        stamp = self._input_stamp(info)
+        with self._lock:
+            self._accept_input(name, msg.data, stamp)
+
+    def _input_stamp(self, info: dict | None) -> float:
         now = self.now_s()
+        if info is not None and not self.use_sim_time:
+            rt = info.get("received_timestamp", 0) * 1e-9
+            if 0.0 < now - rt < 5.0:
+                return rt
+        return now
+
+    def _drain_inputs(self) -> None:
+        for name, sub in self._input_subs:
+            for _ in range(1000):
+                try:
+                    with sub.handle:
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                except Exception:  # destroyed at shutdown
+                    return
+                if taken is None:
+                    break
+                msg, info = taken
+                self._accept_input(name, msg.data, self._input_stamp(info))
+
+    def _accept_input(self, name: str, value: object, stamp: float) -> None:
         ch = self.inputs[name]
-        reason = ch.offer(msg.data, now)
+        if ch.stamp_s is not None and stamp < ch.stamp_s:
+            # taken by the other thread after a newer sample was applied: applying it now
+            # would put an old value back (e.g. the pedal down again after the release)
+            self.reordered_inputs += 1
+            return
+        reason = ch.offer(value, stamp)
         if reason is not None:
             self._warn_throttled(f"input:{name}",
-                                 f"rejected {name} = {msg.data!r} ({reason}); keeping the last good value "
+                                 f"rejected {name} = {value!r} ({reason}); keeping the last good value "
                                  f"{ch.value!r} ({ch.rejected_total} rejected so far)")
             return
-        if self.p["pacing"] == "lockstep" and self.epoch_s is None and now > 0:
-            self.epoch_s = now
+        if self.p["pacing"] == "lockstep" and self.epoch_s is None and stamp > 0:
+            self.epoch_s = stamp
         if name == "clutch_pedal":
-            self.queue.push(now, clutch_pedal=ch.value)
+            self.queue.push(stamp, clutch_pedal=ch.value)
         else:
-            self.queue.push(now, throttle=ch.value)
+            self.queue.push(stamp, throttle=ch.value)
 
     def _warn_throttled(self, key: str, text: str) -> None:
         if self._warn.ready(key, time.monotonic()):
@@ -357,6 +394,7 @@ class DrivelineNode(Node):
             return
         if self.bridge is not None:
             self._poll_can(now)
+        self._drain_inputs()
         if self.p["pacing"] == "realtime":
             if self.epoch_s is None:
                 self.epoch_s = now
@@ -536,6 +574,7 @@ class DrivelineNode(Node):
             vals[f"{n}_rejected"] = ch.rejected_total
         vals.update(rejected)
         vals["queued"] = len(self.queue)
+        vals["reordered_dropped"] = self.reordered_inputs
         if self.bridge is not None:
             vals["can_bridge_errors"] = self.bridge_errors
             try:
