@@ -660,13 +660,19 @@ def main(argv: list[str] | None = None) -> int:
         code = 1
     finally:
         if node is not None:
-            node.close()
-            s = node.stats
-            print(f"driveline_node: shut down after {s.ticks} ticks, simulated "
-                  f"{(node.sim.time_s if node.sim else 0.0):.3f} s, {s.overruns} overruns, "
-                  f"{s.late_ticks} late ticks", file=sys.stderr, flush=True)
-            node.destroy_node()
-        rclpy.try_shutdown()
+            try:
+                node.close()
+                s = node.stats
+                print(f"driveline_node: shut down after {s.ticks} ticks, simulated "
+                      f"{(node.sim.time_s if node.sim else 0.0):.3f} s, {s.overruns} overruns, "
+                      f"{s.late_ticks} late ticks", file=sys.stderr, flush=True)
+                node.destroy_node()
+            except Exception as exc:  # shutting down anyway: report, do not traceback
+                print(f"driveline_node: during shutdown: {exc!r}", file=sys.stderr, flush=True)
+        try:
+            rclpy.try_shutdown()
+        except Exception as exc:
+            print(f"driveline_node: during shutdown: {exc!r}", file=sys.stderr, flush=True)
     return code
 
 
