@@ -97,7 +97,7 @@ def test_colcon_build_install_layout(tmp_path, ros_env, start_node):
 def test_pip_install_gives_working_command(tmp_path, ros_env, start_node):
     src = _copy_sources(tmp_path / "src")
     prefix = tmp_path / "prefix"
-    out = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
+    out = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation", "--ignore-installed",
                           "--no-compile", "--prefix", str(prefix), str(src)], capture_output=True, text=True,
                          timeout=240, cwd=tmp_path)
     assert out.returncode == 0, out.stdout + out.stderr
