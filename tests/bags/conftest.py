@@ -4,7 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from bag_helpers import SHORT
+from .bag_helpers import SHORT
 
 from ros_driveline.bag import make_bag
 

@@ -8,7 +8,7 @@ import subprocess
 import sys
 
 import numpy as np
-from bag_helpers import SHORT
+from .bag_helpers import SHORT
 
 from ros_driveline.bag import read_bag
 from ros_driveline.bag import topics as T

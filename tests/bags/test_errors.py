@@ -5,7 +5,7 @@ from __future__ import annotations
 import shutil
 
 import pytest
-from bag_helpers import copy_bag
+from .bag_helpers import copy_bag
 
 from ros_driveline.bag import (BagCorruptError, BagMetadataError, BagNotFoundError, BagTopicMissingError,
                                BagTypeError, BagWriter, check_bag, read_bag)

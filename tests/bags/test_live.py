@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from bag_helpers import SHORT
+from .bag_helpers import SHORT
 
 pytest.importorskip("rclpy")
 
@@ -53,7 +53,7 @@ def ros_env(domains):
     for k in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE", "ROS_STATIC_PEERS",
               "ROS_LOCALHOST_ONLY"):
         os.environ.pop(k, None)
-    from bag_helpers import REPO
+    from .bag_helpers import REPO
 
     os.environ.update(ROS_DOMAIN_ID=str(domains[0]), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                       PYTHONUNBUFFERED="1",

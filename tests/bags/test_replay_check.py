@@ -6,7 +6,7 @@ import shutil
 import numpy as np
 import pytest
 import yaml
-from bag_helpers import SHORT, copy_bag
+from .bag_helpers import SHORT, copy_bag
 
 from ros_driveline.bag import check_bag, make_bag, read_bag, replay_recording, replay_setup
 from ros_driveline.bag import topics as T

@@ -11,7 +11,7 @@ from ros_driveline.bag import topics as T
 from ros_driveline.bag.io import CUSTOM_DATA_KEY
 from ros_driveline.bag.simrun import params_sha256
 
-from bag_helpers import SHORT, batch_history
+from .bag_helpers import SHORT, batch_history
 
 
 def test_outputs_round_trip_equal_batch_simulation(short_bag):

@@ -9,8 +9,8 @@ import pytest
 
 from can_bridge.bridge import REJECT_KINDS, CanBridge, static_wheel_load_n
 from can_bridge.dbc import Database
-from conftest import unique_channel
-from pedalgen import PEDAL_ID, pedal_payload
+from .conftest import unique_channel
+from .pedalgen import PEDAL_ID, pedal_payload
 
 
 class FakeClock:

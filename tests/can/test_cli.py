@@ -6,7 +6,7 @@ import os
 import subprocess
 from pathlib import Path
 
-from conftest import PY, REPO, free_port
+from .conftest import PY, REPO, free_port
 
 DRIVELINE = str(Path(PY).parent / "driveline")
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from can_bridge.log import read_log, replay
-from conftest import REPO, assert_only_timing_rejections, batch_peaks, have_vcan0, history_from_sent, run_inprocess_e2e, unique_channel
+from .conftest import REPO, assert_only_timing_rejections, batch_peaks, have_vcan0, history_from_sent, run_inprocess_e2e, unique_channel
 
 TOL = 0.05  # issue 4: within 5 % of the batch simulation
 

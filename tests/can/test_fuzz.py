@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from can_bridge.bridge import REJECT_KINDS, CanBridge
-from conftest import unique_channel
-from pedalgen import DB, PEDAL_ID, pedal_payload
+from .conftest import unique_channel
+from .pedalgen import DB, PEDAL_ID, pedal_payload
 
 N_FRAMES = 100_000
 KINDS = ("accepted", "crc", "counter", "range", "length", "unknown_id", "not_input", "error_frame",

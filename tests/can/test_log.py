@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from can_bridge.log import pedal_history, read_log, record, replay, write_log
-from conftest import REPO, unique_channel
+from .conftest import REPO, unique_channel
 
 FORMATS = (".log", ".asc", ".blf")
 

@@ -12,7 +12,7 @@ import time
 
 from can_bridge.dbc import Database
 from can_bridge.rig import Listener, open_bus, snap_start
-from conftest import PY, REPO, RemoteServer, assert_only_timing_rejections, batch_peaks, history_from_sent
+from .conftest import PY, REPO, RemoteServer, assert_only_timing_rejections, batch_peaks, free_port, history_from_sent
 
 TOL = 0.05
 
@@ -136,7 +136,6 @@ def test_can_sim_sigterm_and_bad_arguments(tmp_path):
 
 def test_can_sim_serve_makes_it_two_processes(tmp_path):
     """``can-sim --serve PORT``: the python-can-remote server inside can-sim."""
-    from conftest import free_port
 
     port = free_port()
     url = f"ws://127.0.0.1:{port}/"

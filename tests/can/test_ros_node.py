@@ -15,7 +15,7 @@ import pytest
 
 from can_bridge.dbc import Database
 from can_bridge.rig import Listener, open_bus, snap_start
-from conftest import REPO, RemoteServer, batch_peaks
+from .conftest import REPO, RemoteServer, batch_peaks
 
 rclpy = pytest.importorskip("rclpy")
 NODE_EXE = str(Path(sys.executable).parent / "driveline_node")

@@ -8,8 +8,8 @@ import can
 
 from can_bridge.bridge import CanBridge
 from can_bridge.runner import RealTimeSim
-from conftest import unique_channel
-from pedalgen import PEDAL_ID, pedal_payload
+from .conftest import unique_channel
+from .pedalgen import PEDAL_ID, pedal_payload
 
 
 def test_paced_by_elapsed_time_with_status_lines_and_inputs_from_can():

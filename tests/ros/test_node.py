@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import fnum, rig_cmd
+from .conftest import fnum, rig_cmd
 
 pytestmark = pytest.mark.ros
 

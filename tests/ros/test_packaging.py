@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO, VENV_BIN
+from .conftest import REPO, VENV_BIN
 
 pytestmark = pytest.mark.ros
 

@@ -92,7 +92,9 @@ def test_rig_is_a_registered_driveline_command():
 
 
 def test_rig_via_can_without_can_bridge_exits_2(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "can_bridge.rig", None)  # import fails
+    # import fails, however it is written (the CAN tests may have imported it already)
+    monkeypatch.setitem(sys.modules, "can_bridge", None)
+    monkeypatch.setitem(sys.modules, "can_bridge.rig", None)
     assert rig_main(["rig", "snap-start", "--via", "can", "--interface", "virtual", "--channel", "x"]) == 2
     assert "can_bridge.rig" in capsys.readouterr().err
     assert rig_main(["rig", "listen", "--via", "can"]) == 2
