@@ -3,8 +3,8 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     ros_driveline.metadata: '{"clamp_ramp_s_effective": 0.05, "code": {"git_commit":
-      "18036bb3c6fda0430861d33ab09ed30de7a291b6", "ros_driveline": "0.1.0", "sim_core":
-      "0.1.0", "sim_core_dirty": true}, "format": "ros_driveline.bag/1", "params":
+      "df61274971302fda2a4fa96bbf4119545b35abc3", "ros_driveline": "0.1.0", "sim_core":
+      "0.1.0", "sim_core_dirty": false}, "format": "ros_driveline.bag/1", "params":
       {"name": "reference C-segment FWD, 6-speed manual", "overrides": {}, "set":
       {"clutch": {"effective_radius_m": null, "faces": 2, "facing_inner_radius_m":
       0.078, "facing_outer_radius_m": 0.114, "max_clamp_load_n": 3996.0, "mu_kinetic":
