@@ -41,6 +41,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_validate)
 
 
+def _emit(args: argparse.Namespace, payload: dict, text: str, files: list[str]) -> int:
+    """Print a command's result: JSON (with the files written) or text."""
+    if args.json:
+        payload["files"] = files
+        print_json(payload)
+    else:
+        print(text)
+        if files:
+            print("\nwrote:\n  " + "\n  ".join(files))
+    return 0
+
+
 # -- simulate --------------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .batch import simulate
@@ -65,22 +77,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         files.append(str(history.write_csv(d / f"{scenario.name}_history.csv")))
         files += [str(f) for f in plot_history(history, d, scenario.name)]
         files.append(str(plot_modes(modes(params), d)))
-    if args.json:
-        summary["scenario"] = scenario.name
-        summary["targets"] = [c.as_dict() for c in checks]
-        summary["files"] = files
-        print_json(summary)
-        return 0
-    print(f"scenario: {scenario.name} ({scenario.gear} gear, {scenario.duration_s:g} s, "
-          f"engine held at {scenario.engine_speed_rpm:g} r/min, clamp ramp {scenario.clamp_ramp_s:g} s)")
-    print(f"parameters: {params.name} ({params.source})\n")
-    print(peak_table_text(history))
+    summary["scenario"] = scenario.name
+    summary["targets"] = [c.as_dict() for c in checks]
+    text = [f"scenario: {scenario.name} ({scenario.gear} gear, {scenario.duration_s:g} s, "
+            f"engine held at {scenario.engine_speed_rpm:g} r/min, clamp ramp {scenario.clamp_ramp_s:g} s)",
+            f"parameters: {params.name} ({params.source})\n", peak_table_text(history)]
     if checks:
-        print("\npaper vs this model (nominal snap-start targets)\n")
-        print(targets_table_text(checks))
-    if files:
-        print("\nwrote:\n  " + "\n  ".join(files))
-    return 0
+        text += ["\npaper vs this model (nominal snap-start targets)\n", targets_table_text(checks)]
+    return _emit(args, summary, "\n".join(text), files)
 
 
 # -- modes -----------------------------------------------------------------------------
@@ -96,28 +100,24 @@ def cmd_modes(args: argparse.Namespace) -> int:
         from .plots import plot_modes
 
         files.append(str(plot_modes(md, d)))
-    if args.json:
-        from .layout import ELEMENTS
+    from .layout import ELEMENTS
+    from .linear import achieved_damping_ratios
 
-        print_json({
-            "dof": list(md.dof_names),
-            "natural_frequencies_hz": md.natural_frequencies_hz,
-            "mode_shapes": md.mode_shapes.T,  # one row per mode
-            "modal_damping_ratios": md.modal_damping_ratios,
-            "tyre_energy_fraction": md.tyre_energy_fraction,
-            "element_damping": {e.name: c for e, c in zip(ELEMENTS, md.element_damping_nm_s_per_rad)},
-            "mass_matrix": md.mass_matrix,
-            "stiffness_matrix": md.stiffness_matrix,
-            "modal_damping_matrix": md.modal_damping_matrix_physical,
-            "fitted_damping_matrix": md.fitted_damping_matrix,
-            "damping_fit_relative_error": md.fit_relative_error,
-            "files": files,
-        })
-        return 0
-    print(modes_text(md))
-    if files:
-        print("\nwrote:\n  " + "\n  ".join(files))
-    return 0
+    payload = {
+        "dof": list(md.dof_names),
+        "natural_frequencies_hz": md.natural_frequencies_hz,
+        "mode_shapes": md.mode_shapes.T,  # one row per mode
+        "modal_damping_ratios": md.modal_damping_ratios,
+        "achieved_modal_damping_ratios": achieved_damping_ratios(md),
+        "tyre_energy_fraction": md.tyre_energy_fraction,
+        "element_damping": {e.name: c for e, c in zip(ELEMENTS, md.element_damping_nm_s_per_rad)},
+        "mass_matrix": md.mass_matrix,
+        "stiffness_matrix": md.stiffness_matrix,
+        "modal_damping_matrix": md.modal_damping_matrix_physical,
+        "fitted_damping_matrix": md.fitted_damping_matrix,
+        "damping_fit_relative_error": md.fit_relative_error,
+    }
+    return _emit(args, payload, modes_text(md), files)
 
 
 # -- study -----------------------------------------------------------------------------
@@ -130,15 +130,7 @@ def cmd_study(args: argparse.Namespace) -> int:
     files = []
     if d is not None:
         files = [str(f) for f in studies.write_outputs(result, d)]
-    if args.json:
-        out = result.as_dict()
-        out["files"] = files
-        print_json(out)
-        return 0
-    print(studies.table_text(result))
-    if files:
-        print("\nwrote:\n  " + "\n  ".join(files))
-    return 0
+    return _emit(args, result.as_dict(), studies.table_text(result), files)
 
 
 # -- validate --------------------------------------------------------------------------
@@ -157,12 +149,4 @@ def cmd_validate(args: argparse.Namespace) -> int:
         from .plots import plot_validation
 
         files.append(str(plot_validation(history, measured, result, d)))
-    if args.json:
-        out = result.as_dict()
-        out["files"] = files
-        print_json(out)
-        return 0
-    print(report_text(result))
-    if files:
-        print("\nwrote:\n  " + "\n  ".join(files))
-    return 0
+    return _emit(args, result.as_dict(), report_text(result), files)
