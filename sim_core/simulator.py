@@ -200,8 +200,10 @@ class Simulator:
         self._z[K.Z_NREC] = 0
         done = K.advance(self._x, self._z, self._u, n, self._step, self.step_s, self._p, rec,
                          self._rec_every, self._peaks, self._out)
-        if self._rec_every and self._z[K.Z_NREC] > 0:
-            self._chunks.append(rec[: int(self._z[K.Z_NREC])].copy())
+        rows = int(self._z[K.Z_NREC])
+        if self._rec_every and rows > 0:
+            # keep the buffer itself when it is (nearly) full; copy only small tails
+            self._chunks.append(rec[:rows] if rows >= rec.shape[0] - 2 else rec[:rows].copy())
         self._step += done
         if self.diverged:
             raise SimulationDiverged(f"state became non-finite at t = {self.time_s:.6f} s")
@@ -238,7 +240,9 @@ class Simulator:
         """Everything recorded so far (needs ``record_interval_s``)."""
         if not self._rec_every:
             raise RuntimeError("this Simulator was built without record_interval_s")
-        data = np.concatenate(self._chunks) if self._chunks else np.empty((0, K.N_CH))
+        if len(self._chunks) > 1:
+            self._chunks = [np.concatenate(self._chunks)]  # later calls need not join again
+        data = self._chunks[0] if self._chunks else np.empty((0, K.N_CH))
         return History(
             data=data,
             peaks=self._peaks.copy(),
