@@ -261,7 +261,8 @@ class DrivelineNode(Node):
         try:
             self.bridge = CanBridge(self.p["can_interface"], self.p["can_channel"],
                                     dbc=self.p["can_dbc"] or None,
-                                    input_timeout_s=self.p["input_timeout_s"])
+                                    input_timeout_s=self.p["input_timeout_s"],
+                                    params=self.sim.params if self.sim is not None else None)  # Fz from this vehicle
         except Exception as exc:
             self.error = (f"cannot open CAN {self.p['can_interface']}:{self.p['can_channel']}: {exc!r}")
             self.bridge = None
