@@ -82,8 +82,8 @@ def targets(h: History, md: Modes | None = None) -> list[TargetCheck]:
     fd = s["dominant_frequency_hz"]
     fft = s["fft_dominant_frequency_hz"]
     out.append(TargetCheck("dominant frequency after the peak", "~6 Hz",
-                           f"{fd['driveshaft_lh']:.2f} / {fd['driveshaft_rh']:.2f} Hz LH/RH ringing while slipping "
-                           f"(FFT 1.5 s: {fft['driveshaft_lh']:.1f} Hz, locked shuffle mode)",
+                           f"{fd['driveshaft_lh']:.2f} / {fd['driveshaft_rh']:.2f} Hz LH/RH, ringing while slipping "
+                           f"(FFT 1.5 s: {fft['driveshaft_lh']:.1f} Hz)",
                            "5-7 Hz", all(5.0 <= v <= 7.0 for v in fd.values())))
     lock = s["clutch_lockup_time_s"]
     out.append(TargetCheck("clutch", "slips, then sticks and stays stuck",
@@ -106,12 +106,14 @@ def _motion_start_s(h: History, speed_m_s: float = 0.01) -> float:
 
 
 def targets_table_text(checks: list[TargetCheck]) -> str:
-    w = (36, 34, 52, 14)
-    head = f"{'quantity':<{w[0]}} {'paper':<{w[1]}} {'this model':<{w[2]}} {'tolerance':<{w[3]}} met"
+    cols = [("quantity", [c.quantity for c in checks]), ("paper", [c.paper for c in checks]),
+            ("this model", [c.model for c in checks]), ("tolerance", [c.tolerance for c in checks])]
+    widths = [max(len(h), *(len(v) for v in vals)) for h, vals in cols]
+    head = " ".join(f"{h:<{w}}" for (h, _), w in zip(cols, widths)) + " met"
     rows = [head, "-" * len(head)]
     for c in checks:
-        rows.append(f"{c.quantity:<{w[0]}} {c.paper:<{w[1]}} {c.model:<{w[2]}} {c.tolerance:<{w[3]}} "
-                    f"{'yes' if c.met else 'NO'}")
+        cells = (c.quantity, c.paper, c.model, c.tolerance)
+        rows.append(" ".join(f"{v:<{w}}" for v, w in zip(cells, widths)) + f" {'yes' if c.met else 'NO'}")
     rows.append(f"\n{sum(c.met for c in checks)} of {len(checks)} targets met")
     return "\n".join(rows)
 
