@@ -26,7 +26,7 @@ NS = 1_000_000_000
 
 @dataclass(frozen=True)
 class Manoeuvre:
-    """The live snap-start convention (docs/HELPERS.md) as a batch recipe.
+    """The live snap-start convention (docs/ros.md: rig snap-start) as a batch recipe.
 
     Idle start (engine ``idle_rpm``, first gear, pedal down); at t = 0 throttle 1 with
     the engine-management launch limiter at ``launch_speed_rpm`` so the engine settles;
