@@ -274,22 +274,17 @@ def run_snap_start(args: argparse.Namespace) -> int:
         if threading.current_thread() is threading.main_thread() else {}
     rec = _recorder(_g(args, "record", None))
     listener = Listener(bus, db).start() if _g(args, "listen", True) else None
-    if listener is not None:  # wait for the simulator's frames before the manoeuvre
-        t_end = time.monotonic() + float(_g(args, "wait", 15.0))
-        while listener.good == 0 and time.monotonic() < t_end and not stop.is_set() and listener.error is None:
-            time.sleep(0.02)
-        if listener.good == 0:
-            listener.stop()
-            if rec is not None:
-                rec.stop()
-            for s_, h in old.items():
-                signal.signal(s_, h)
-            bus.shutdown()
-            print(f"rig snap-start: error: no simulator frames on {args.interface} {args.channel} within "
-                  f"{float(_g(args, 'wait', 15.0)):g} s - is driveline can-sim (or the node with input_source:=can) "
-                  f"running on this bus?", file=sys.stderr)
-            return 1
-    try:
+    try:  # one clean-up for every way out
+        if listener is not None:  # wait for the simulator's frames before the manoeuvre
+            wait_s = float(_g(args, "wait", 15.0))
+            t_end = time.monotonic() + wait_s
+            while listener.good == 0 and time.monotonic() < t_end and not stop.is_set() and listener.error is None:
+                time.sleep(0.02)
+            if listener.good == 0:
+                print(f"rig snap-start: error: no simulator frames on {args.interface} {args.channel} within "
+                      f"{wait_s:g} s - is driveline can-sim (or the node with input_source:=can) "
+                      f"running on this bus?", file=sys.stderr)
+                return 1
         sent = snap_start(bus, db, hold_s=float(_g(args, "hold", 2.0)), after_s=float(_g(args, "after", 5.0)),
                           throttle_pct=100.0 * float(_g(args, "throttle", 1.0)), stop=stop,
                           on_sent=rec.on_message_received if rec else None)
