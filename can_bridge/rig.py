@@ -260,6 +260,14 @@ def _g(args: argparse.Namespace, name: str, default):
     return default if v is None else v
 
 
+def _stop_on_signals() -> tuple[threading.Event, dict]:
+    """An event set by SIGINT/SIGTERM (main thread only) and the handlers it replaced."""
+    stop = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        return stop, {}
+    return stop, {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+
+
 def run_snap_start(args: argparse.Namespace) -> int:
     """``rig snap-start --via can``: args needs interface, channel, json; optional dbc,
     hold, after, throttle, record (sent pedal frames -> .log/.asc/.blf), listen."""
@@ -269,9 +277,7 @@ def run_snap_start(args: argparse.Namespace) -> int:
     except BusOpenError as exc:
         print(f"rig snap-start: error: {exc}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
-        if threading.current_thread() is threading.main_thread() else {}
+    stop, old = _stop_on_signals()
     rec = _recorder(_g(args, "record", None))
     listener = Listener(bus, db).start() if _g(args, "listen", True) else None
     try:  # one clean-up for every way out
@@ -332,9 +338,7 @@ def run_listen(args: argparse.Namespace) -> int:
         return 2
     rec = _recorder(_g(args, "record", None))
     listener = Listener(bus, db, recorder=rec)
-    stop = threading.Event()
-    old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)} \
-        if threading.current_thread() is threading.main_thread() else {}
+    stop, old = _stop_on_signals()
     t0 = time.monotonic()
     listener.start()
     duration = _g(args, "duration", None)
