@@ -168,18 +168,13 @@ def plot_recording(rec: Recording, d: Path, stem: str) -> list[Path]:
             axes[0].step((ch.t_ns - origin) * 1e-9, ch.values, where="post", label=name)
     axes[0].set_ylabel("input, 0..1")
     axes[0].legend(fontsize=8)
-    for name in (f"{T.WHEEL_LEFT}.torque.y", f"{T.WHEEL_RIGHT}.torque.y"):
-        if name in rec.channels:
-            ch = rec.channels[name]
-            axes[1].plot((ch.t_ns - origin) * 1e-9, ch.values, lw=0.9, label=name)
-    axes[1].set_ylabel("hub torque, N m")
-    axes[1].legend(fontsize=8)
-    for name in (f"{T.WHEEL_LEFT}.force.x", f"{T.WHEEL_RIGHT}.force.x"):
-        if name in rec.channels:
-            ch = rec.channels[name]
-            axes[2].plot((ch.t_ns - origin) * 1e-9, ch.values, lw=0.9, label=name)
-    axes[2].set_ylabel("tyre force, N")
-    axes[2].legend(fontsize=8)
+    for ax, field, ylabel in ((axes[1], "torque.y", "hub torque, N m"), (axes[2], "force.x", "tyre force, N")):
+        for name in (f"{T.WHEEL_LEFT}.{field}", f"{T.WHEEL_RIGHT}.{field}"):
+            if name in rec.channels:
+                ch = rec.channels[name]
+                ax.plot((ch.t_ns - origin) * 1e-9, ch.values, lw=0.9, label=name)
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize=8)
     for j in ("J1", "J3", "J7", "J10L", "J10R"):
         name = f"{T.JOINT_STATES}.velocity.{j}"
         if name in rec.channels:
