@@ -26,7 +26,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     p = sub.add_parser("study", help="one of the study's parametric families, as a table and an overlay plot")
     add_params_options(p)
-    p.add_argument("name", choices=sorted(studies.STUDIES), help="which family")
+    p.add_argument("name", choices=sorted(studies.STUDIES) + [studies.CLUTCH_LAW],
+                   help=f"which family; {studies.CLUTCH_LAW} runs all five under both clutch slip-torque laws")
     p.add_argument("--out", metavar="DIR", help="write the overlay plot and table here")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
     p.add_argument("--json", action="store_true")
@@ -125,12 +126,15 @@ def cmd_study(args: argparse.Namespace) -> int:
     from . import studies
 
     params = params_from_args(args)
-    result = studies.run_study(args.name, params, jobs=args.jobs, progress=not args.json)
+    if args.name == studies.CLUTCH_LAW:
+        result = studies.run_clutch_law(params, jobs=args.jobs, progress=not args.json)
+        write, text = studies.write_clutch_law_outputs, studies.clutch_law_text(result)
+    else:
+        result = studies.run_study(args.name, params, jobs=args.jobs, progress=not args.json)
+        write, text = studies.write_outputs, studies.table_text(result)
     d = out_dir(args)
-    files = []
-    if d is not None:
-        files = [str(f) for f in studies.write_outputs(result, d)]
-    return _emit(args, result.as_dict(), studies.table_text(result), files)
+    files = [str(f) for f in write(result, d)] if d is not None else []
+    return _emit(args, result.as_dict(), text, files)
 
 
 # -- validate --------------------------------------------------------------------------

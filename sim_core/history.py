@@ -27,7 +27,7 @@ def channel_names() -> list[str]:
     names += [f"deflection_{e.name}_rad" for e in ELEMENTS]
     names += ["clutch_torque_nm", "clutch_slip_rad_s", "clutch_capacity_kinetic_nm",
               "clutch_capacity_static_nm", "clutch_stuck", "clamp_load_n", "engine_torque_nm",
-              "throttle_effective", "energy_engine_j", "energy_clutch_slip_j",
+              "throttle_effective", "engine_torque_driver_nm", "energy_engine_j", "energy_clutch_slip_j",
               "energy_damping_j", "energy_road_j"]
     assert len(names) == K.N_CH
     return names

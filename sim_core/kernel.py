@@ -56,14 +56,18 @@ N_U = 2
 (SC_FACES_R, SC_MU_S, SC_MU_K, SC_MU_GRAD, SC_REFF, SC_FMAX, SC_WINDOW, SC_RATE,
  SC_J1, SC_J2, SC_FRIC0, SC_FRIC1, SC_IDLE_W, SC_IDLE_KP, SC_IDLE_FF,
  SC_GOV_W, SC_GOV_KP, SC_GOV_KI, SC_ROLL_N, SC_GRADE_N, SC_AERO_K, SC_V0,
- SC_R, SC_VEPS, SC_DMP_KSTOP, SC_N_DMP, SC_N_FL, SC_N_REL) = range(28)
-N_SC = 28
+ SC_R, SC_VEPS, SC_DMP_KSTOP, SC_N_DMP, SC_N_FL, SC_N_REL, SC_LAW) = range(29)
+N_SC = 29
 P_INVJ = N_SC  # 1/J per inertia
 P_ER = P_INVJ + N_DOF  # element ratio (signed for the gear; 1 for ungeared)
 P_EK = P_ER + N_ELEM  # element stiffness (the damper uses its table instead)
 P_EC = P_EK + N_ELEM  # element damping
 P_EBL = P_EC + N_ELEM  # element half-backlash [rad]
 P_TABLES = P_EBL + N_ELEM  # damper (x, T), full load (w, T), release (pedal, fraction)
+
+# clutch slip-torque laws (SC_LAW): what the interface carries outside the stick window
+LAW_ENGINE_LIMITED = 0.0  # the study's: the engine torque at the driver's demand, limited to mu_k capacity
+LAW_CAPACITY = 1.0  # the textbook one: the full kinetic capacity
 
 # topology is fixed: element end indices are compile-time constants
 EA = tuple(el.a for el in ELEMENTS)
@@ -84,12 +88,13 @@ CH_STUCK = CH_CAPS + 1
 CH_CLAMP = CH_STUCK + 1
 CH_TE = CH_CLAMP + 1
 CH_THR = CH_TE + 1
-CH_EN = CH_THR + 1
+CH_TDRV = CH_THR + 1  # engine torque at the driver's demand (before the speed governor)
+CH_EN = CH_TDRV + 1
 N_CH = CH_EN + 4
 
 # aux outputs of one right-hand-side evaluation
-A_CLUTCH, A_SLIP, A_CAPK, A_CAPS, A_STUCK, A_TE, A_THR = range(7)
-N_AUX = 7
+A_CLUTCH, A_SLIP, A_CAPK, A_CAPS, A_STUCK, A_TE, A_THR, A_TDRV = range(8)
+N_AUX = 8
 
 # peaks table: rows = elements + clutch; cols = max, t_max, min, t_min
 N_PEAK_ROWS = N_ELEM + 1
@@ -171,17 +176,23 @@ def damper_torque(d, p):
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def engine_torque(w1, throttle, gov_int, p):
-    """Engine torque on J1 and the effective throttle after the governors."""
+    """Engine torque on J1, the effective throttle after the governors, the speed
+    governor's demand, and the torque at the driver's demand.
+
+    The driver's-demand torque is what the engine delivers at the pedal throttle (never
+    below what the idle controller asks) and the current speed, before the speed
+    governor (launch limiter) trims it: the torque the study's clutch law transmits.
+    """
     _, o_fl, _ = _tables(p)
     t_full = interp(w1, p, o_fl, int(p[SC_N_FL]))
     t_fric = (p[SC_FRIC0] + p[SC_FRIC1] * abs(w1)) * _sat(w1)
     u_gov = p[SC_GOV_KP] * (p[SC_GOV_W] - w1) + gov_int
     u_gov = min(max(u_gov, 0.0), 1.0)
-    u = min(throttle, u_gov)
     u_idle = p[SC_IDLE_KP] * (p[SC_IDLE_W] - w1) + p[SC_IDLE_FF]
     u_idle = min(max(u_idle, 0.0), 1.0)
-    u = max(u, u_idle)
-    return u * t_full - t_fric, u, u_gov
+    u = max(min(throttle, u_gov), u_idle)
+    t_driver = max(throttle, u_idle) * t_full - t_fric
+    return u * t_full - t_fric, u, u_gov, t_driver
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -238,7 +249,7 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
     damp_power = q + q1 + q2 + q3 + q4 + q5 + q6 + q7 + q8 + q9 + q10
 
     # --- engine ----------------------------------------------------------------------
-    t_eng, u, u_gov = engine_torque(w1, throttle, x[X_GOV], p)
+    t_eng, u, u_gov, t_drv = engine_torque(w1, throttle, x[X_GOV], p)
 
     # --- clutch (Karnopp stick-slip) ------------------------------------------------------
     slip = w1 - w2
@@ -261,10 +272,13 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
             t_cl = cap_s
         else:
             t_cl = -cap_s
-    elif slip > 0.0:
-        t_cl = cap_k
     else:
-        t_cl = -cap_k
+        t_slip = cap_k
+        if p[SC_LAW] == LAW_ENGINE_LIMITED:
+            # the study's law: the interface passes on the engine's torque, up to its
+            # capacity; magnitude, so the friction torque always opposes the slip
+            t_slip = min(cap_k, abs(t_drv))
+        t_cl = t_slip if slip > 0.0 else -t_slip
 
     # --- road loads at the tyre belts ----------------------------------------------------
     t_rdl = _road_torque(w10l, p)
@@ -322,6 +336,7 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
     aux[A_STUCK] = stuck
     aux[A_TE] = t_eng
     aux[A_THR] = u
+    aux[A_TDRV] = t_drv
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -342,6 +357,7 @@ def _record(rec, row, t, x, k1, p, elem_t, aux):
     rec[row, CH_CLAMP] = aux[A_CAPS] / (p[SC_FACES_R] * p[SC_MU_S])
     rec[row, CH_TE] = aux[A_TE]
     rec[row, CH_THR] = aux[A_THR]
+    rec[row, CH_TDRV] = aux[A_TDRV]
     for i in range(4):
         rec[row, CH_EN + i] = x[X_EN + i]
 

@@ -43,6 +43,13 @@ def _any(doc: str = "") -> Any:
     return field(metadata={"check": "finite", "doc": doc})
 
 
+def _choice(*allowed: str, doc: str = "") -> Any:
+    return field(metadata={"check": "choice", "allowed": allowed, "doc": doc})
+
+
+SLIP_TORQUE_LAWS = ("engine_limited", "capacity")
+
+
 @dataclass(frozen=True)
 class EngineParams:
     """Engine + flywheel (J1) and its management (idle and launch governors)."""
@@ -82,6 +89,9 @@ class ClutchParams:
     mu_kinetic_gradient_s_per_m: float = _any("d(mu_k)/d(Vs), Vs = slip speed x radius")
     max_clamp_load_n: float = _positive("diaphragm spring clamp load, fully engaged")
     stick_window_rad_s: float = _positive("Karnopp zero-slip window")
+    slip_torque_law: str = _choice(*SLIP_TORQUE_LAWS, doc=(
+        "torque carried while slipping: engine_limited = the study's law (the engine torque at the "
+        "driver's throttle, limited to the kinetic capacity); capacity = the full kinetic capacity"))
     release: ReleaseParams = None  # type: ignore[assignment]
 
 
@@ -284,14 +294,18 @@ def _build(cls: type, raw: Any, prefix: str, source: str) -> Any:
         if dataclasses.is_dataclass(hint):
             values[name] = _build(hint, raw[name], key + ".", source)
         else:
-            values[name] = _convert(hint, raw[name], f.metadata.get("check", "finite"), key, source)
+            values[name] = _convert(hint, raw[name], f.metadata, key, source)
     return cls(**values)
 
 
-def _convert(hint: Any, value: Any, check: str, key: str, source: str) -> Any:
-    if check == "str":
+def _convert(hint: Any, value: Any, meta: Mapping[str, Any], key: str, source: str) -> Any:
+    check = meta.get("check", "finite")
+    if check in ("str", "choice"):
         if not isinstance(value, str):
             raise ParameterError(f"{source}: {key}: expected text, got {value!r}")
+        allowed = meta.get("allowed")
+        if allowed and value not in allowed:
+            raise ParameterError(f"{source}: {key}: must be one of {', '.join(allowed)}, got {value!r}")
         return value
     optional = type(None) in typing.get_args(hint)
     if value is None:

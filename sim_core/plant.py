@@ -9,6 +9,9 @@ from . import kernel as K
 from .linear import element_arrays, inertias, modes
 from .params import VehicleModel
 
+# parameter-file name of each clutch slip-torque law -> the kernel's code
+SLIP_LAW_CODE = {"engine_limited": K.LAW_ENGINE_LIMITED, "capacity": K.LAW_CAPACITY}
+
 G_M_S2 = 9.80665
 RPM = 2.0 * math.pi / 60.0  # rad/s per r/min
 
@@ -86,6 +89,7 @@ def build_plant(
     sc[K.SC_R] = v.tyre_radius_m
     sc[K.SC_VEPS] = v.standstill_speed_m_s
     sc[K.SC_DMP_KSTOP] = m.damper.stop_stiffness_nm_per_rad
+    sc[K.SC_LAW] = SLIP_LAW_CODE[cl.slip_torque_law]
 
     return K.Plant(
         inv_j=1.0 / inertias(m),

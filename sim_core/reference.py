@@ -87,9 +87,10 @@ class ReferenceModel:
         full = float(np.interp(w1, self.fl_w, self.fl_t))
         fric = (e.friction_torque_nm + e.friction_nm_per_rad_s * abs(w1)) * min(max(w1, -1.0), 1.0)
         u_gov = min(max(e.governor_gain_per_rad_s * (self.gov_w - w1) + gi, 0.0), 1.0)
-        u = min(self.sc.throttle, u_gov)
-        u = max(u, min(max(e.idle_gain_per_rad_s * (self.idle_w - w1) + self.idle_ff, 0.0), 1.0))
+        u_idle = min(max(e.idle_gain_per_rad_s * (self.idle_w - w1) + self.idle_ff, 0.0), 1.0)
+        u = max(min(self.sc.throttle, u_gov), u_idle)
         t_eng = u * full - fric
+        t_driver = max(self.sc.throttle, u_idle) * full - fric  # before the speed governor
         # clutch, Karnopp
         F = self.clamp(t)
         faces_r = m.clutch.faces * self.reff
@@ -101,7 +102,9 @@ class ReferenceModel:
             j1, j2 = self.J[0], self.J[1]
             need = (j2 * t_eng - j1 * torque[1]) / (j1 + j2)
             t_cl = need if abs(need) <= cap_s else math.copysign(cap_s, need)
-        else:
+        elif m.clutch.slip_torque_law == "engine_limited":
+            t_cl = math.copysign(min(cap_k, abs(t_driver)), slip)
+        else:  # "capacity"
             t_cl = math.copysign(cap_k, slip)
         torque[0] += t_eng - t_cl
         torque[1] += t_cl

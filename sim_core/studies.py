@@ -107,6 +107,8 @@ class StudyResult:
                 "peak_torque_nm": {"lh": r.peak_nm[0], "rh": r.peak_nm[1]},
                 "delta_nm": {"lh": r.peak_nm[0] - nom.peak_nm[0], "rh": r.peak_nm[1] - nom.peak_nm[1]},
                 "peak_time_s": {"lh": r.peak_time_s[0], "rh": r.peak_time_s[1]},
+                "delta_peak_time_s": {"lh": r.peak_time_s[0] - nom.peak_time_s[0],
+                                      "rh": r.peak_time_s[1] - nom.peak_time_s[1]},
                 "clutch_lockup_time_s": r.lockup_time_s,
             })
         return {"study": self.study.name, "title": self.study.title, "quantity": self.study.quantity, "rows": rows}
@@ -125,16 +127,15 @@ def _run_variant(args: tuple[VehicleModel, Variant, str]) -> VariantResult:
                          h.t.copy(), h.torque("driveshaft_lh").copy(), h.torque("driveshaft_rh").copy())
 
 
-def run_study(name: str, params: VehicleModel, *, jobs: int | None = None, progress: bool = True,
-              scenario: str = "snap_start") -> StudyResult:
-    study = get_study(name, params)
-    work = [(params, v, scenario) for v in study.variants]
+def _run_all(work: list[tuple[VehicleModel, Variant, str]], jobs: int | None, progress: bool,
+             desc: str) -> list[VariantResult]:
+    """Run every (parameters, variant, scenario) item, in parallel worker processes."""
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(work)))
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(work), desc=f"study {name}", unit="run", leave=False)
+        bar = tqdm(total=len(work), desc=desc, unit="run", leave=False)
     results: list[VariantResult | None] = [None] * len(work)
     if jobs == 1:
         for i, w in enumerate(work):
@@ -153,32 +154,117 @@ def run_study(name: str, params: VehicleModel, *, jobs: int | None = None, progr
                     bar.update()
     if bar:
         bar.close()
-    return StudyResult(study, tuple(r for r in results if r is not None))
+    return [r for r in results if r is not None]
+
+
+def run_study(name: str, params: VehicleModel, *, jobs: int | None = None, progress: bool = True,
+              scenario: str = "snap_start") -> StudyResult:
+    study = get_study(name, params)
+    work = [(params, v, scenario) for v in study.variants]
+    return StudyResult(study, tuple(_run_all(work, jobs, progress, f"study {name}")))
+
+
+# -- the clutch-law comparison: every study's variants under both slip-torque laws --------
+CLUTCH_LAW = "clutch-law"
+
+
+@dataclass(frozen=True)
+class ClutchLawResult:
+    laws: tuple[str, ...]
+    by_law: dict[str, tuple[StudyResult, ...]]  # law -> one result per study, STUDIES order
+
+    def as_dict(self) -> dict:
+        return {"study": CLUTCH_LAW, "title": "every study under both clutch slip-torque laws",
+                "laws": list(self.laws),
+                "studies": {name: {law: self.by_law[law][i].as_dict() for law in self.laws}
+                            for i, name in enumerate(STUDIES)}}
+
+
+def run_clutch_law(params: VehicleModel, *, jobs: int | None = None, progress: bool = True,
+                   scenario: str = "snap_start") -> ClutchLawResult:
+    """Each of the five studies run under each slip-torque law (one worker pool for all)."""
+    from .params import SLIP_TORQUE_LAWS
+
+    laws = tuple(SLIP_TORQUE_LAWS)
+    plan = []  # (law, study) in output order
+    work = []
+    for law in laws:
+        p = params.replace({"clutch.slip_torque_law": law})
+        for name in STUDIES:
+            study = get_study(name, params)
+            plan.append((law, study))
+            work += [(p, v, scenario) for v in study.variants]
+    flat = iter(_run_all(work, jobs, progress, f"study {CLUTCH_LAW}"))
+    by_law: dict[str, list[StudyResult]] = {law: [] for law in laws}
+    for law, study in plan:
+        by_law[law].append(StudyResult(study, tuple(next(flat) for _ in study.variants)))
+    return ClutchLawResult(laws, {law: tuple(v) for law, v in by_law.items()})
+
+
+_HEAD = (f"{'LH peak [N m]':>14} {'dLH':>8} {'dt LH [ms]':>10} "
+         f"{'RH peak [N m]':>14} {'dRH':>8} {'dt RH [ms]':>10} {'lock-up [s]':>11}")
+
+
+def _row_text(r: dict) -> str:
+    lock = r["clutch_lockup_time_s"]
+    return (f"{r['peak_torque_nm']['lh']:>14.1f} {r['delta_nm']['lh']:>+8.1f} {r['delta_peak_time_s']['lh'] * 1e3:>+10.1f} "
+            f"{r['peak_torque_nm']['rh']:>14.1f} {r['delta_nm']['rh']:>+8.1f} {r['delta_peak_time_s']['rh'] * 1e3:>+10.1f} "
+            f"{('%.3f' % lock) if lock is not None else 'never':>11}")
 
 
 def table_text(res: StudyResult) -> str:
+    """One study: peak, change from nominal and peak-time shift per variant."""
     d = res.as_dict()
-    head = (f"{'variant':<22} {'LH peak [N m]':>14} {'dLH':>8} {'t LH [s]':>9} "
-            f"{'RH peak [N m]':>14} {'dRH':>8} {'t RH [s]':>9} {'lock-up [s]':>11}")
+    head = f"{'variant':<22} {_HEAD}"
     rows = [f"study {res.study.name}: {res.study.title} ({res.study.quantity})", head, "-" * len(head)]
-    for r in d["rows"]:
-        lock = r["clutch_lockup_time_s"]
-        rows.append(f"{r['label']:<22} {r['peak_torque_nm']['lh']:>14.1f} {r['delta_nm']['lh']:>+8.1f} "
-                    f"{r['peak_time_s']['lh']:>9.4f} {r['peak_torque_nm']['rh']:>14.1f} {r['delta_nm']['rh']:>+8.1f} "
-                    f"{r['peak_time_s']['rh']:>9.4f} {('%.3f' % lock) if lock is not None else 'never':>11}")
+    rows += [f"{r['label']:<22} {_row_text(r)}" for r in d["rows"]]
     return "\n".join(rows)
 
 
-def write_outputs(res: StudyResult, out: Path) -> list[Path]:
-    import csv
+def clutch_law_text(res: ClutchLawResult) -> str:
+    """Every study, each variant under each law (changes against that law's nominal)."""
+    lw = max(len(law) for law in res.laws)
+    head = f"{'variant':<22} {'law':<{lw}} {_HEAD}"
+    out = [f"study {CLUTCH_LAW}: every study under both clutch slip-torque laws "
+           f"(d = change from the nominal of the same law)"]
+    for i, name in enumerate(STUDIES):
+        study = res.by_law[res.laws[0]][i].study
+        out += ["", f"{name}: {study.title} ({study.quantity})", head, "-" * len(head)]
+        tables = {law: res.by_law[law][i].as_dict()["rows"] for law in res.laws}
+        for j, v in enumerate(study.variants):
+            for k, law in enumerate(res.laws):
+                out.append(f"{v.label if k == 0 else '':<22} {law:<{lw}} {_row_text(tables[law][j])}")
+        spread = ", ".join(
+            f"{law} {np.ptp([r['peak_torque_nm']['lh'] for r in tables[law]]):.0f}" for law in res.laws)
+        out.append(f"LH peak spread over the variants [N m]: {spread}")
+    return "\n".join(out)
 
+
+_CSV_COLUMNS = ["label", "value", "lh_peak_nm", "lh_delta_nm", "lh_peak_time_s", "lh_delta_peak_time_s",
+                "rh_peak_nm", "rh_delta_nm", "rh_peak_time_s", "rh_delta_peak_time_s", "clutch_lockup_time_s"]
+
+
+def _csv_row(r: dict) -> list:
+    return [r["label"], r["value"], r["peak_torque_nm"]["lh"], r["delta_nm"]["lh"], r["peak_time_s"]["lh"],
+            r["delta_peak_time_s"]["lh"], r["peak_torque_nm"]["rh"], r["delta_nm"]["rh"], r["peak_time_s"]["rh"],
+            r["delta_peak_time_s"]["rh"], r["clutch_lockup_time_s"]]
+
+
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    return plt
+
+
+def write_outputs(res: StudyResult, out: Path) -> list[Path]:
+    """Overlay plot (LH and RH driveshaft torque of every variant) and the table as CSV."""
+    import csv
+
+    plt = _pyplot()
     out = Path(out)
-    files = []
     fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
     for r in res.results:
         ls = "-" if r.variant.nominal else "--"
@@ -194,14 +280,47 @@ def write_outputs(res: StudyResult, out: Path) -> list[Path]:
     png = out / f"study_{res.study.name}.png"
     fig.savefig(png, dpi=110)
     plt.close(fig)
-    files.append(png)
     table = out / f"study_{res.study.name}.csv"
     with table.open("w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["label", "value", "lh_peak_nm", "lh_delta_nm", "lh_peak_time_s", "rh_peak_nm",
-                    "rh_delta_nm", "rh_peak_time_s", "clutch_lockup_time_s"])
-        for r in res.as_dict()["rows"]:
-            w.writerow([r["label"], r["value"], r["peak_torque_nm"]["lh"], r["delta_nm"]["lh"], r["peak_time_s"]["lh"],
-                        r["peak_torque_nm"]["rh"], r["delta_nm"]["rh"], r["peak_time_s"]["rh"], r["clutch_lockup_time_s"]])
-    files.append(table)
-    return files
+        w.writerow(_CSV_COLUMNS)
+        w.writerows(_csv_row(r) for r in res.as_dict()["rows"])
+    return [png, table]
+
+
+def write_clutch_law_outputs(res: ClutchLawResult, out: Path) -> list[Path]:
+    """One overlay row per study (LH | RH), variants in colour, law by line style; CSV table."""
+    import csv
+
+    plt = _pyplot()
+    out = Path(out)
+    styles = dict(zip(res.laws, ("-", "--", ":")))
+    fig, ax = plt.subplots(len(STUDIES), 2, figsize=(12, 3.0 * len(STUDIES)), sharex=True)
+    for i, name in enumerate(STUDIES):
+        for law in res.laws:
+            sr = res.by_law[law][i]
+            for j, r in enumerate(sr.results):
+                label = f"{r.variant.label}, {law}"
+                ax[i, 0].plot(r.t, r.lh_nm, styles[law], color=f"C{j}", lw=1.1, label=label)
+                ax[i, 1].plot(r.t, r.rh_nm, styles[law], color=f"C{j}", lw=1.1)
+        ax[i, 0].set_ylabel(f"{name}\nLH [N m]")
+        ax[i, 1].set_ylabel("RH [N m]")
+        ax[i, 0].legend(loc="upper right", fontsize=7)
+    for a in ax[-1]:
+        a.set_xlabel("time [s]")
+        a.set_xlim(0, 1.5)
+    ax[0, 0].set_title("LH driveshaft torque (solid: engine_limited, dashed: capacity)")
+    ax[0, 1].set_title("RH driveshaft torque")
+    fig.tight_layout()
+    png = out / f"study_{CLUTCH_LAW}.png"
+    fig.savefig(png, dpi=100)
+    plt.close(fig)
+    table = out / f"study_{CLUTCH_LAW}.csv"
+    d = res.as_dict()
+    with table.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["study", "law"] + _CSV_COLUMNS)
+        for name in STUDIES:
+            for law in res.laws:
+                w.writerows([name, law] + _csv_row(r) for r in d["studies"][name][law]["rows"])
+    return [png, table]

@@ -38,6 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument("--hold", type=float, metavar="S", help="time after the release, s (default 5)")
     m.add_argument("--launch-speed", type=float, metavar="RPM", help="launch limiter, r/min (default 2400)")
     m.add_argument("--update", action="store_true", help="overwrite an existing bag on purpose (regenerate)")
+    m.add_argument("--reason", metavar="TEXT",
+                   help="why the bag is (re)made, kept in its metadata note (e.g. the physics change)")
     m.add_argument("--no-compress", action="store_true", help="no zstd chunk compression")
     m.add_argument("--json", action="store_true")
     m.set_defaults(func=cmd_make)
@@ -160,7 +162,7 @@ def cmd_make(args) -> int:
     results = []
     for path, man in jobs:
         res = make_bag(path, man, params_file=args.params, overrides=_overrides(args), update=args.update,
-                       compress=not args.no_compress)
+                       compress=not args.no_compress, reason=args.reason)
         results.append(res)
         if not args.json:
             print(_make_line(res))

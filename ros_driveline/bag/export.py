@@ -36,6 +36,7 @@ def info_dict(rec: Recording) -> dict:
         "scenario": meta.get("scenario"),
         "params": {k: pm.get(k) for k in ("name", "source", "overrides", "sha256")} if pm else None,
         "code": meta.get("code"),
+        "reason": meta.get("reason"),
         "sim": meta.get("sim"),
         "diagnostics_messages": len(rec.diagnostics),
     }
@@ -73,6 +74,8 @@ def info_text(d: dict) -> str:
                      + (f", overrides {p.get('overrides')}" if p.get("overrides") else ""))
         lines.append(f"code:      sim_core {c.get('sim_core')}, git {c.get('git_commit')}"
                      + (" (sim_core had uncommitted changes)" if c.get("sim_core_dirty") else ""))
+        if d.get("reason"):
+            lines.append(f"reason:    {d['reason']}")
         sim = d["sim"] or {}
         lines.append(f"sim:       step {sim.get('step_s')} s, initial {sim.get('initial')}, governor "
                      f"{sim.get('governor_speed_rpm')} r/min")

@@ -57,8 +57,10 @@ def _peaks(t_s: np.ndarray, ch: Mapping[str, np.ndarray]) -> dict[str, tuple[flo
 
 def make_bag(path: str | Path, manoeuvre: Manoeuvre, *, params_file: str | None = None,
              overrides: Mapping[str, Any] | None = None, update: bool = False, compress: bool = True,
-             governor_speed_rpm: float | None = None) -> MakeResult:
-    """Simulate ``manoeuvre`` in lock-step and write inputs + outputs at their rates."""
+             governor_speed_rpm: float | None = None, reason: str | None = None) -> MakeResult:
+    """Simulate ``manoeuvre`` in lock-step and write inputs + outputs at their rates.
+
+    ``reason`` (why the bag is made or regenerated) goes into the metadata note."""
     from sim_core import STEP_S, InitialCondition, load_params
 
     path = Path(path)
@@ -93,7 +95,8 @@ def make_bag(path: str | Path, manoeuvre: Manoeuvre, *, params_file: str | None 
                                    "clutch_pedal": 1.0, "throttle": 0.0},
                           governor_speed_rpm=governor, time_origin_ns=0, step_s=STEP_S,
                           extra={"clamp_ramp_s_effective": params.clutch.max_clamp_load_n
-                                 / params.clutch.release.rate_limit_n_per_s})
+                                 / params.clutch.release.rate_limit_n_per_s,
+                                 **({"reason": reason} if reason else {})})
     t0 = time.perf_counter()
     n = 0
     with BagWriter(path, meta, compress=compress, overwrite=update) as w:

@@ -72,6 +72,29 @@ def test_every_study_runs_as_a_table(capsys, name):
         assert by[0.05] > by[0.1] > by[0.2]
 
 
+def test_clutch_law_study_shows_the_published_findings(capsys, tmp_path):
+    """Every study under both laws. The study's findings hold under its own law: the
+    clutch's friction radius and mu_k barely move the peak (the clutch passes on the engine
+    torque), while under the capacity law the peak follows the capacity."""
+    out = run_json(capsys, "study", "clutch-law", "--json", "--jobs", "2", "--out", str(tmp_path))
+    assert out["laws"] == ["engine_limited", "capacity"]
+    assert set(out["studies"]) == set(STUDIES)
+
+    def spread(name, law):
+        return np.ptp([r["peak_torque_nm"]["lh"] for r in out["studies"][name][law]["rows"]])
+
+    for name in ("radius", "mu-kinetic"):
+        assert spread(name, "engine_limited") < 0.4 * spread(name, "capacity"), name
+        rows = {law: out["studies"][name][law]["rows"] for law in out["laws"]}
+        for law in out["laws"]:  # more capacity, harder hit, under either law
+            by = [r["peak_torque_nm"]["lh"] for r in rows[law]]
+            assert by[0] < by[1] < by[2], (name, law)
+    # the nominal of the study law is the reference vehicle's nominal snap-start
+    nom = next(r for r in out["studies"]["ramp"]["engine_limited"]["rows"] if r["nominal"])
+    assert nom["peak_torque_nm"]["lh"] == pytest.approx(2047, rel=0.03)
+    assert (tmp_path / "study_clutch-law.png").exists() and (tmp_path / "study_clutch-law.csv").exists()
+
+
 def test_validate_on_a_perturbed_copy_with_known_errors(capsys, tmp_path):
     h = simulate(load_scenario("snap_start").replace(duration_s=2.0, record_interval_s=1e-3))
     rng = np.random.default_rng(1)
@@ -88,7 +111,11 @@ def test_validate_on_a_perturbed_copy_with_known_errors(capsys, tmp_path):
     for side in ("lh", "rh"):
         r = out[side]
         assert r["peak_error_pct"] == pytest.approx((1 / gain - 1) * 100, abs=0.6)
-        assert r["peak_time_shift_s"] == pytest.approx(-shift, abs=0.002)
+        # with noise the measured peak lands anywhere on the top of the trace: allow the
+        # width of the part of the top within 2 sigma of the peak (a 5 Hz crest: ~+-6 ms)
+        sim = h.torque(f"driveshaft_{side}")
+        top = h.t[sim >= sim.max() - 2 * noise]
+        assert r["peak_time_shift_s"] == pytest.approx(-shift, abs=max(0.002, top.max() - top.min()))
         assert r["alignment_shift_s"] == pytest.approx(shift, abs=0.002)
         # RMS after alignment: the 5 % gain error over the history plus the noise
         sim = h.torque(f"driveshaft_{side}")

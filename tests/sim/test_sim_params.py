@@ -52,6 +52,8 @@ def test_every_reference_value_has_a_justification():
     (lambda r: r["clutch"].update(mu_static=0.2), "clutch.mu_static", "mu_kinetic"),
     (lambda r: r["clutch"]["release"].update(rate_limit_n_per_s=0.0), "clutch.release.rate_limit_n_per_s", "> 0"),
     (lambda r: r["vehicle"].update(mass_kg="heavy"), "vehicle.mass_kg", "number"),
+    (lambda r: r["clutch"].update(slip_torque_law="karnopp"), "clutch.slip_torque_law", "must be one of"),
+    (lambda r: r["clutch"].update(slip_torque_law=1), "clutch.slip_torque_law", "expected text"),
 ])
 def test_bad_parameter_files_name_key_and_file(tmp_path, raw, mutate, key, words):
     mutate(raw)

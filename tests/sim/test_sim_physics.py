@@ -15,11 +15,12 @@ from sim_core.plant import RPM
 STIFF = 20.0  # stiffness multiplier that makes the driveline act as one rigid body
 
 
-def rigid_two_inertia(params, torque_nm=100.0, capacity_nm=200.0):
+def rigid_two_inertia(params, torque_nm=100.0, capacity_nm=200.0, law="capacity"):
     """Engine with constant torque, clutch with constant capacity, no lash, no road load."""
     m = params
     F = capacity_nm / (m.clutch.faces * m.clutch_effective_radius_m * m.clutch.mu_kinetic)
     ov = {
+        "clutch.slip_torque_law": law,
         "engine.full_load_speed_rpm": [0.0, 1e5], "engine.full_load_torque_nm": [torque_nm, torque_nm],
         "engine.friction_torque_nm": 0.0, "engine.friction_nm_per_rad_s": 0.0, "engine.rev_limit_rpm": 1e6,
         "clutch.max_clamp_load_n": F, "clutch.mu_kinetic_gradient_s_per_m": 0.0,
@@ -46,8 +47,9 @@ def reflected_inertia_at_plate(m):
 
 
 def test_two_inertia_clutch_engagement_matches_closed_form(params):
+    """The textbook law: the slipping clutch carries its full capacity and pulls the engine down."""
     Te, Tc = 100.0, 200.0
-    m = rigid_two_inertia(params, Te, Tc)
+    m = rigid_two_inertia(params, Te, Tc, law="capacity")
     w0 = 2000 * RPM
     sim = Simulator(m, InitialCondition(engine_speed_rpm=2000, clutch_pedal=0.0, throttle=1.0),
                     record_interval_s=1e-5)
@@ -66,6 +68,98 @@ def test_two_inertia_clutch_engagement_matches_closed_form(params):
     assert h.breakaways == 0
     a_locked = np.polyfit(h.t[-2000:], h.speed("J1")[-2000:], 1)[0]
     assert a_locked == pytest.approx(Te / (J1 + Jd), rel=0.01)
+
+
+def test_two_inertia_engagement_under_the_study_law_matches_closed_form(params):
+    """The study's law: the capacity ramps up; while it is below the engine torque the clutch
+    carries the capacity, once above it carries the engine torque and the flywheel holds its
+    speed. Closed form of both phases, lock-up when the plate reaches the flywheel."""
+    Te, Tc = 100.0, 200.0
+    m = rigid_two_inertia(params, Te, Tc, law="engine_limited")
+    F = m.clutch.max_clamp_load_n
+    ramp_s = 0.1
+    rate = Tc / ramp_s  # capacity rise [N m/s]
+    w0 = 2000 * RPM
+    sim = Simulator(m, InitialCondition(engine_speed_rpm=2000, clutch_pedal=1.0, throttle=1.0),
+                    clamp_rate_n_per_s=F / ramp_s, record_interval_s=1e-5)
+    sim.set_inputs(clutch_pedal=0.0)
+    sim.advance_to(2.0)
+    h = sim.history()
+    J1, Jd = m.engine.inertia_kg_m2, reflected_inertia_at_plate(m)
+    t_star = Te / rate  # capacity reaches the engine torque
+    w1_hold = w0 + (Te * t_star - 0.5 * rate * t_star**2) / J1  # = w0 + Te t*/(2 J1)
+    w2_star = 0.5 * rate * t_star**2 / Jd
+    t_lock = t_star + (w1_hold - w2_star) * Jd / Te
+    assert t_lock > 2 * t_star  # the lock-up happens in the engine-torque phase
+    assert h.lockup_time_s == pytest.approx(t_lock, rel=0.01)
+    # phase 2: the clutch passes on the engine torque, the flywheel neither gains nor loses speed
+    phase2 = (h.t > t_star + 0.01) & (h.t < t_lock - 0.01)
+    np.testing.assert_allclose(h.channel("clutch_torque_nm")[phase2], Te, rtol=1e-6)
+    np.testing.assert_allclose(h.speed("J1")[phase2], w1_hold, rtol=1e-3)
+    assert h.breakaways == 0
+
+
+def test_study_law_differs_from_the_capacity_law_only_while_slipping(params):
+    """Same capacity, same engine: the capacity law locks sooner by pulling the engine down."""
+    Te, Tc = 100.0, 200.0
+    locks = {}
+    for law in ("engine_limited", "capacity"):
+        m = rigid_two_inertia(params, Te, Tc, law=law)
+        sim = Simulator(m, InitialCondition(engine_speed_rpm=2000, clutch_pedal=0.0, throttle=1.0),
+                        record_interval_s=1e-4)
+        sim.advance_to(2.0)
+        h = sim.history()
+        locks[law] = h.lockup_time_s
+        if law == "engine_limited":  # full capacity from t = 0: the engine torque from the start
+            slipping = h.t < h.lockup_time_s - 1e-3
+            np.testing.assert_allclose(h.channel("clutch_torque_nm")[slipping][1:], Te, rtol=1e-6)
+            np.testing.assert_allclose(h.speed("J1")[slipping], 2000 * RPM, rtol=1e-6)
+    assert locks["capacity"] < locks["engine_limited"]
+
+
+def test_flywheel_holds_its_speed_while_the_plate_catches_up(params, nominal):
+    """Nominal snap-start under the study's law: once the kinetic capacity exceeds the engine
+    torque, the flywheel stays put (within the launch governor's proportional band) until
+    lock-up; the clutch then carries the engine torque at the driver's throttle."""
+    assert params.clutch.slip_torque_law == "engine_limited"
+    h = nominal
+    cap = h.channel("clutch_capacity_kinetic_nm")
+    t_drv = h.channel("engine_torque_driver_nm")
+    t_cross = h.t[np.argmax(cap > t_drv)]
+    assert 0.0 < t_cross < 0.1  # within the clamp ramp
+    w1 = h.speed("J1")
+    hold = (h.t > t_cross + 0.05) & (h.t < h.lockup_time_s - 0.01)
+    assert hold.sum() > 100
+    e = params.engine
+    gov_w = 2400 * RPM
+    band = 1.0 / e.governor_gain_per_rad_s  # speed error at which the governor is at full throttle
+    assert np.ptp(w1[hold]) < 0.002 * gov_w  # constant
+    assert np.all(gov_w - w1[hold] < band)  # near the held 2400 r/min
+    np.testing.assert_allclose(h.channel("clutch_torque_nm")[hold], t_drv[hold], rtol=1e-9)
+    # the plate speeds up to meet it, the car moves, the clutch locks and stays locked
+    assert h.lockup_time_s is not None and h.breakaways == 0
+
+
+@pytest.mark.parametrize("law", ["engine_limited", "capacity"])
+def test_rk4_agrees_with_independent_solve_ivp_under_each_law(params, law):
+    from sim_core.reference import solve_reference
+
+    m = params.replace({"clutch.slip_torque_law": law})
+    sc = load_scenario("snap_start")
+    ref = solve_reference(m, sc, 0.25)
+    h = simulate(sc.replace(duration_s=0.25), m)
+    n = min(len(h.t), len(ref.t))
+    assert np.allclose(h.t[:n], ref.t[:n])
+    for name in ("driveshaft_lh", "driveshaft_rh", "synchro", "clutch_damper"):
+        i = ELEMENT_INDEX[name]
+        a, b = h.torque(name)[:n], ref.element_torque_nm[:n, i]
+        peak_ref = np.abs(b).max()
+        assert np.abs(a).max() == pytest.approx(peak_ref, rel=0.005), name
+        # lash rattle next to the gearbox elements shifts impacts by a step: RMS looser there
+        rms_tol = {"driveshaft_lh": 0.005, "driveshaft_rh": 0.005, "clutch_damper": 0.01}.get(name)
+        if rms_tol:
+            assert np.sqrt(np.mean((a - b) ** 2)) < rms_tol * peak_ref, name
+    np.testing.assert_allclose(h.speed("J1")[:n], ref.speed_rad_s[:n, 0], rtol=1e-4)
 
 
 def test_single_lash_zone_against_piecewise_solution(params):
@@ -121,12 +215,18 @@ def test_mirror_symmetry_equal_sides_give_equal_torques(params):
 
 
 def test_step_size_convergence(params):
-    sc = load_scenario("snap_start").replace(duration_s=0.6, record_interval_s=1e-3)
+    sc = load_scenario("snap_start").replace(duration_s=0.6, record_interval_s=1e-4)
     h10 = simulate(sc, params, step_s=1e-5)
     h5 = simulate(sc, params, step_s=5e-6)
     for side in ("driveshaft_lh", "driveshaft_rh"):
         assert h5.peak(side).torque_nm == pytest.approx(h10.peak(side).torque_nm, rel=0.005)
-        assert h5.peak(side).time_s == pytest.approx(h10.peak(side).time_s, abs=2e-4)
+        # the maximum is broad (the clutch passes on a held engine torque): its time is only
+        # defined to the width of the top, so check that each run's peak time sits on the
+        # other run's top (within 0.05 % of its peak) and within 1 ms
+        assert h5.peak(side).time_s == pytest.approx(h10.peak(side).time_s, abs=1e-3)
+        for a, b in ((h5, h10), (h10, h5)):
+            at = np.interp(a.peak(side).time_s, b.t, b.torque(side))
+            assert at == pytest.approx(b.peak(side).torque_nm, rel=5e-4)
         rms = np.sqrt(np.mean((h5.torque(side) - h10.torque(side)) ** 2))
         assert rms < 0.005 * abs(h10.peak(side).torque_nm)
 
@@ -159,26 +259,6 @@ def test_recorded_input_replay_equals_live_style_stepping(params):
     sim.advance_to(3.0)
     assert np.array_equal(sim.history().data, h.data)
     assert h.peak("driveshaft_lh").torque_nm > 1000  # the released clutch did bite
-
-
-def test_rk4_agrees_with_independent_solve_ivp(params):
-    from sim_core.reference import solve_reference
-
-    sc = load_scenario("snap_start")
-    ref = solve_reference(params, sc, 0.25)
-    h = simulate(sc.replace(duration_s=0.25), params)
-    n = min(len(h.t), len(ref.t))
-    assert np.allclose(h.t[:n], ref.t[:n])
-    for name in ("driveshaft_lh", "driveshaft_rh", "synchro", "clutch_damper"):
-        i = ELEMENT_INDEX[name]
-        a, b = h.torque(name)[:n], ref.element_torque_nm[:n, i]
-        peak_ref = np.abs(b).max()
-        assert np.abs(a).max() == pytest.approx(peak_ref, rel=0.005), name
-        # lash rattle next to the gearbox elements shifts impacts by a step: RMS looser there
-        rms_tol = {"driveshaft_lh": 0.005, "driveshaft_rh": 0.005, "clutch_damper": 0.01}.get(name)
-        if rms_tol:
-            assert np.sqrt(np.mean((a - b) ** 2)) < rms_tol * peak_ref, name
-    np.testing.assert_allclose(h.speed("J1")[:n], ref.speed_rad_s[:n, 0], rtol=1e-4)
 
 
 def test_eigenvalues_against_state_space_solution(params):
