@@ -91,11 +91,12 @@ def test_intended_change_regenerated_with_update(tmp_path, capsys):
                  "--params", str(params), "--out", str(bag)]) == 0
     assert main(["replay", str(bag), "--check"]) == 0
     raw = yaml.safe_load(params.read_text())
-    raw["clutch"]["max_clamp_load_n"] *= 1.02
+    # +2 % engine torque: under the study's clutch law the clutch passes it on, peaks +2 %
+    raw["engine"]["full_load_torque_nm"] = [v * 1.02 for v in raw["engine"]["full_load_torque_nm"]]
     params.write_text(yaml.safe_dump(raw))
     capsys.readouterr()
     assert main(["replay", str(bag), "--check"]) == 1
-    assert "clutch.max_clamp_load_n" in capsys.readouterr().out
+    assert "engine.full_load_torque_nm" in capsys.readouterr().out
     assert main(["replay", str(bag), "--check", "--update"]) == 0
     assert "regenerated on purpose" in capsys.readouterr().out
     assert main(["replay", str(bag), "--check"]) == 0

@@ -189,9 +189,14 @@ def test_divergence_is_an_error_state_not_a_crash(start_node, client, tmp_path):
     node = start_node(params={"vehicle_params_file": str(bad)})
     client.watch_diagnostics()
     pub_p = client.node.create_publisher(Float64, "clutch_pedal", 10)
-    client.spin_until(lambda: pub_p.get_subscription_count() > 0, 10, "node subscription")
+    pub_t = client.node.create_publisher(Float64, "throttle", 10)
+    client.spin_until(lambda: pub_p.get_subscription_count() > 0 and pub_t.get_subscription_count() > 0, 10,
+                      "node subscription")
     client.spin(0.3)
-    pub_p.publish(Float64(data=0.0))  # release: the driveline is excited and blows up
+    # release with the throttle open: the study's clutch law passes the engine torque on,
+    # the driveline is excited and blows up (a closed throttle would transmit ~0 N m)
+    pub_t.publish(Float64(data=1.0))
+    pub_p.publish(Float64(data=0.0))
 
     def diverged():
         try:
