@@ -196,6 +196,35 @@ def engine_torque(w1, throttle, gov_int, p):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def slip_torque(slip, cap_k, t_driver, p):
+    """Torque the slipping interface carries, signed with the slip (outside the stick window)."""
+    t = cap_k
+    if p[SC_LAW] == LAW_ENGINE_LIMITED:
+        # the study's law: the interface passes on the engine's torque, up to its
+        # capacity; magnitude, so the friction torque always opposes the slip
+        t = min(cap_k, abs(t_driver))
+    return t if slip > 0.0 else -t
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def kinetic_mu(slip, p):
+    """mu_k at a slip speed [rad/s] (linear in the sliding speed Vs = slip x radius, >= 0)."""
+    mu_k = p[SC_MU_K] + p[SC_MU_GRAD] * abs(slip) * p[SC_REFF]
+    return mu_k if mu_k > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def governor_rate(w1, gov_int, throttle, u_gov, p):
+    """d/dt of the speed governor's integral, with conditional integration (anti-windup)."""
+    err = p[SC_GOV_W] - w1
+    if err > 0.0 and (gov_int >= 1.0 or u_gov >= 1.0 or throttle < u_gov):
+        return 0.0
+    if err < 0.0 and (gov_int <= 0.0 or u_gov <= 0.0):
+        return 0.0
+    return p[SC_GOV_KI] * err
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def _coupling(d, dv, k, c, bl):
     """Spring-damper with a dead band of half-width bl: (torque, damper power)."""
     if d > bl:
@@ -254,10 +283,7 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
     # --- clutch (Karnopp stick-slip) ------------------------------------------------------
     slip = w1 - w2
     cap_s = p[SC_FACES_R] * p[SC_MU_S] * clamp_n
-    mu_k = p[SC_MU_K] + p[SC_MU_GRAD] * abs(slip) * p[SC_REFF]
-    if mu_k < 0.0:
-        mu_k = 0.0
-    cap_k = p[SC_FACES_R] * mu_k * clamp_n
+    cap_k = p[SC_FACES_R] * kinetic_mu(slip, p) * clamp_n
     stuck = 0.0
     if abs(slip) < p[SC_WINDOW]:
         # the torque that keeps flywheel and plate at equal acceleration:
@@ -273,12 +299,7 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
         else:
             t_cl = -cap_s
     else:
-        t_slip = cap_k
-        if p[SC_LAW] == LAW_ENGINE_LIMITED:
-            # the study's law: the interface passes on the engine's torque, up to its
-            # capacity; magnitude, so the friction torque always opposes the slip
-            t_slip = min(cap_k, abs(t_drv))
-        t_cl = t_slip if slip > 0.0 else -t_slip
+        t_cl = slip_torque(slip, cap_k, t_drv, p)
 
     # --- road loads at the tyre belts ----------------------------------------------------
     t_rdl = _road_torque(w10l, p)
@@ -303,14 +324,7 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
     dx[X_W + 12] = (t_tyr - t_rdr) * p[ij + 12]
 
     # --- speed governor integral with anti-windup ------------------------------------------
-    err = p[SC_GOV_W] - w1
-    gi = x[X_GOV]
-    integrate = True
-    if err > 0.0 and (gi >= 1.0 or u_gov >= 1.0 or throttle < u_gov):
-        integrate = False
-    if err < 0.0 and (gi <= 0.0 or u_gov <= 0.0):
-        integrate = False
-    dx[X_GOV] = p[SC_GOV_KI] * err if integrate else 0.0
+    dx[X_GOV] = governor_rate(w1, x[X_GOV], throttle, u_gov, p)
 
     # --- energy flows ------------------------------------------------------------------------
     dx[X_EN + 0] = t_eng * w1
