@@ -84,6 +84,7 @@ class BagWriter:
         self._conns: dict[str, Any] = {}
         self._joint_names: list[str] | None = None
         self._meta_written = False
+        self._digest = None
 
     def __enter__(self) -> "BagWriter":
         self.open()
@@ -110,6 +111,9 @@ class BagWriter:
             w.set_custom_data(CUSTOM_DATA_KEY, json.dumps(self.metadata, sort_keys=True))
         w.open()
         self._writer = w
+        from .integrity import ContentDigest
+
+        self._digest = ContentDigest(self.namespace)
         if self.metadata is not None:
             self._conn(T.METADATA)
         for name in self._topics:
@@ -126,12 +130,16 @@ class BagWriter:
     def write_raw(self, name: str, t_ns: int, data: bytes, msgtype: str | None = None) -> None:
         """Already CDR-serialised bytes (e.g. from rclpy.serialization.serialize_message)."""
         self._maybe_metadata(t_ns)
-        self._writer.write(self._conn(name, msgtype), int(t_ns), data)
+        self._write(self._conn(name, msgtype), int(t_ns), data)
 
     def write_msg(self, name: str, t_ns: int, msg: Any) -> None:
         c = self._conn(name)
         self._maybe_metadata(t_ns)
-        self._writer.write(c, int(t_ns), typestore().serialize_cdr(msg, c.msgtype))
+        self._write(c, int(t_ns), typestore().serialize_cdr(msg, c.msgtype))
+
+    def _write(self, conn, t_ns: int, data: bytes) -> None:
+        self._writer.write(conn, t_ns, data)
+        self._digest.add(conn.topic, t_ns, bytes(data))
 
     def _maybe_metadata(self, t_ns: int) -> None:
         if self.metadata is not None and not self._meta_written:
@@ -176,9 +184,26 @@ class BagWriter:
         self.write_joint_state(t_ns, names, out.angle_rad, out.speed_rad_s, out.net_torque_nm)
 
     def close(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+        """Finish the bag and seal it: content digest in the note, every MCAP CRC
+        (see integrity.py)."""
+        if self._writer is None:
+            return
+        from .integrity import seal
+
+        note_cdr = None
+        if self.metadata is not None:
+            # the note was written first; its final text also says what the bag holds
+            self.metadata = {**self.metadata, "content": self._digest.note()}
+            text = json.dumps(self.metadata, sort_keys=True)
+            self._writer.set_custom_data(CUSTOM_DATA_KEY, text)
+            note_cdr = typestore().serialize_cdr(typestore().types[T.STRING](data=text), T.STRING)
+        self._writer.close()
+        self._writer = None
+        for f in self._mcap_files():
+            seal(f, note_cdr=note_cdr, metadata_yaml=self.path / "metadata.yaml", compress=self.compress)
+
+    def _mcap_files(self) -> list[Path]:
+        return sorted(self.path.glob("*.mcap")) if self.path.is_dir() else [self.path]
 
     def abort(self) -> None:
         if self._writer is not None:
@@ -233,6 +258,7 @@ class Recording:
     start_ns: int = 0
     end_ns: int = 0
     storage: dict[str, Any] = field(default_factory=dict)
+    integrity: str = ""  # what was verified on reading (integrity.py)
 
     def require(self, names: Iterable[str]) -> None:
         for name in names:
@@ -272,6 +298,7 @@ def read_bag(path: str | Path, *, namespace: str = "", with_outputs: bool = True
         raise BagNotFoundError(f"{p}: not a rosbag2 bag directory (no metadata.yaml)")
     if p.is_file() and p.suffix != ".mcap":
         raise BagNotFoundError(f"{p}: not an .mcap file or rosbag2 directory")
+    checks = verify_files(p, namespace)
     try:
         reader = Reader(p)
         reader.open()
@@ -281,12 +308,59 @@ def read_bag(path: str | Path, *, namespace: str = "", with_outputs: bool = True
         raise BagCorruptError(f"{p}: cannot open bag (truncated or corrupt): {_why(exc)}") from None
 
     try:
-        return _read_open(reader, p, namespace, with_outputs)
+        rec = _read_open(reader, p, namespace, with_outputs)
     finally:
         try:
             reader.close()
         except Exception:  # noqa: BLE001
             pass
+    check_content(rec, checks)
+    return rec
+
+
+def verify_files(p: Path, namespace: str = "") -> list:
+    """Every CRC of the bag's .mcap file(s), before anything else reads them, and the
+    sha256 of metadata.yaml where the bag recorded it (integrity.py)."""
+    from .integrity import file_sha256, verify_mcap, INTEGRITY_RECORD
+
+    files = sorted(p.glob("*.mcap")) if p.is_dir() else [p]
+    checks = [verify_mcap(f, namespace) for f in files]
+    yaml_path = p / "metadata.yaml"
+    for c in checks:
+        want = c.records.get(INTEGRITY_RECORD, {}).get("metadata_yaml_sha256")
+        if want and p.is_dir() and file_sha256(yaml_path) != want:
+            raise BagCorruptError(f"{p}: corrupted: metadata.yaml differs from the one written with the bag "
+                                  f"(sha256 recorded in {c.path.name})")
+    return checks
+
+
+def check_content(rec: "Recording", checks: list) -> None:
+    """The messages read must be the ones the metadata note's digest describes."""
+    from .integrity import note_content
+
+    crcs = bool(checks) and all(c.crcs for c in checks)
+    content = note_content(rec.metadata)
+    if content is not None:
+        from .integrity import ContentDigest
+
+        total = ContentDigest.merged([c.digest for c in checks])
+        if total.hexdigest() != content.get("sha256"):
+            diff = {k: (content.get("messages", {}).get(k, 0), total.counts.get(k, 0))
+                    for k in sorted(set(total.counts) | set(content.get("messages") or {}))
+                    if content.get("messages", {}).get(k, 0) != total.counts.get(k, 0)}
+            what = ("message counts differ (note, bag): " + ", ".join(f"{k} {a} vs {b}" for k, (a, b) in diff.items())
+                    if diff else "same message counts, different content")
+            raise BagCorruptError(f"{rec.path}: corrupted: the recorded messages do not match the content digest "
+                                  f"in the bag's metadata note ({what})")
+        rec.integrity = "verified: MCAP CRCs and the content digest of the metadata note"
+    elif rec.metadata is not None:
+        raise BagCorruptError(f"{rec.path}: cannot be verified, treated as corrupted: its metadata note has no "
+                              f"content digest (a bag written before integrity data; regenerate it: "
+                              f"driveline bag make --all --update, or re-record it)")
+    elif crcs:
+        rec.integrity = "MCAP CRCs verified; no metadata note, so no content digest"
+    else:
+        rec.integrity = "UNVERIFIED: no MCAP CRCs and no metadata note with a content digest"
 
 
 def _why(exc: BaseException) -> str:

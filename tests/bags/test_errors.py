@@ -25,7 +25,7 @@ def test_truncated_bag(short_bag, tmp_path, capsys, keep):
     f = _mcap(b)
     data = f.read_bytes()
     f.write_bytes(data[: int(len(data) * keep)])
-    with pytest.raises(BagCorruptError, match="truncated or corrupt|cannot open bag") as ei:
+    with pytest.raises(BagCorruptError, match="corrupted") as ei:
         read_bag(b)
     assert str(b) in str(ei.value)
     assert main(["replay", str(b), "--check"]) == 2
