@@ -3,16 +3,21 @@ rosbag2_bagfile_information:
   compression_mode: ''
   custom_data:
     ros_driveline.metadata: '{"clamp_ramp_s_effective": 0.05, "code": {"git_commit":
-      "df61274971302fda2a4fa96bbf4119545b35abc3", "ros_driveline": "0.1.0", "sim_core":
-      "0.1.0", "sim_core_dirty": false}, "format": "ros_driveline.bag/1", "params":
-      {"name": "reference C-segment FWD, 6-speed manual", "overrides": {}, "set":
-      {"clutch": {"effective_radius_m": null, "faces": 2, "facing_inner_radius_m":
-      0.078, "facing_outer_radius_m": 0.114, "max_clamp_load_n": 3996.0, "mu_kinetic":
-      0.27, "mu_kinetic_gradient_s_per_m": 0.0, "mu_static": 0.32, "plate_inertia_kg_m2":
-      0.012, "release": {"clamp_fraction_points": [1.0, 1.0, 0.75, 0.2, 0.0, 0.0],
-      "pedal_points": [0.0, 0.15, 0.35, 0.55, 0.7, 1.0], "rate_limit_n_per_s": 79920.0},
-      "stick_window_rad_s": 0.01}, "damper": {"coast_stage_end_deg": [3.0, 8.0], "coast_stage_stiffness_nm_per_deg":
-      [0.3, 12.0], "drive_stage_end_deg": [3.0, 11.0], "drive_stage_stiffness_nm_per_deg":
+      "6e93ab8300b8f7044cfa6c087995eb56a2facfee", "ros_driveline": "0.1.0", "sim_core":
+      "0.1.0", "sim_core_dirty": false}, "content": {"covers": "every message but
+      the note: sha256 over sorted (topic relative to the namespace, log time ns,
+      sha256 of the CDR bytes)", "messages": {"clutch_pedal": 7000, "joint_states":
+      7001, "throttle": 7000, "wheel_torque/left": 7001, "wheel_torque/right": 7001},
+      "sha256": "919ffa481a880be0dce4d98f087f651e9e63dcea502a1f97eea51c6f5e942ed0"},
+      "format": "ros_driveline.bag/1", "params": {"name": "reference C-segment FWD,
+      6-speed manual", "overrides": {}, "set": {"clutch": {"effective_radius_m": null,
+      "faces": 2, "facing_inner_radius_m": 0.078, "facing_outer_radius_m": 0.114,
+      "max_clamp_load_n": 3996.0, "mu_kinetic": 0.27, "mu_kinetic_gradient_s_per_m":
+      0.0, "mu_static": 0.32, "plate_inertia_kg_m2": 0.012, "release": {"clamp_fraction_points":
+      [1.0, 1.0, 0.75, 0.2, 0.0, 0.0], "pedal_points": [0.0, 0.15, 0.35, 0.55, 0.7,
+      1.0], "rate_limit_n_per_s": 79920.0}, "stick_window_rad_s": 0.01}, "damper":
+      {"coast_stage_end_deg": [3.0, 8.0], "coast_stage_stiffness_nm_per_deg": [0.3,
+      12.0], "drive_stage_end_deg": [3.0, 11.0], "drive_stage_stiffness_nm_per_deg":
       [0.3, 20.0], "linearise_stage": 1, "stop_stiffness_nm_per_rad": 40000.0}, "damping":
       {"driveline_ratio": 0.03, "tyre_energy_fraction": 0.3, "tyre_ratio": 0.125},
       "engine": {"friction_nm_per_rad_s": 0.02, "friction_torque_nm": 8.0, "full_load_speed_rpm":

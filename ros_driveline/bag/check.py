@@ -10,10 +10,10 @@ from typing import Any, Mapping
 import numpy as np
 
 from . import topics as T
-from .compare import Comparison, compare, report_text
-from .errors import BagTypeError
+from .compare import HEADLINE, TOLERANCES, Comparison, compare, report_text
+from .errors import BagCorruptError, BagMetadataError, BagTypeError
 from .io import Recording, read_bag, zoh_inputs
-from .simrun import ReplaySetup, code_version, lockstep, params_sha256, replay_setup
+from .simrun import Manoeuvre, ReplaySetup, code_version, lockstep, params_sha256, replay_setup
 
 REQUIRED = [*T.INPUT_TOPICS, *T.OUTPUT_TOPICS]
 
@@ -49,6 +49,13 @@ class CheckResult:
 
 def replay_recording(rec: Recording, setup: ReplaySetup) -> dict[str, np.ndarray]:
     """Lock-step outputs at the recorded output times (channel -> values)."""
+    return replay_full(rec, setup)[0]
+
+
+def replay_full(rec: Recording, setup: ReplaySetup, extra_times_ns: np.ndarray | None = None):
+    """(outputs at each channel's recorded times, every output at the recorded times
+    and ``extra_times_ns``): the fresh run also covers what a partial bag lacks, so its
+    peaks and duration can be checked against the bag."""
     if rec.joint_names and rec.joint_names != _inertias():
         raise BagTypeError(f"{rec.path}: joint_states names {rec.joint_names} differ from sim_core.INERTIAS "
                            f"{_inertias()}: not a recording of this simulator")
@@ -63,7 +70,10 @@ def replay_recording(rec: Recording, setup: ReplaySetup) -> dict[str, np.ndarray
         for name, c in list(rec.channels.items()):
             keep = c.t_ns >= setup.origin_ns
             rec.channels[name] = type(c)(c.t_ns[keep], c.values[keep])
-    times = np.unique(np.concatenate([c.t_ns for c in rec.channels.values()])) if rec.channels else np.array([], np.int64)
+    times = [c.t_ns for c in rec.channels.values()]
+    if extra_times_ns is not None:
+        times.append(np.asarray(extra_times_ns, dtype=np.int64))
+    times = np.unique(np.concatenate(times)) if times else np.array([], np.int64)
     out = lockstep(setup.params, setup.initial, setup.governor_speed_rpm, t_in, pedal, thr, times,
                    setup.origin_ns, setup.step_s)
     # back onto each channel's own sample times
@@ -71,7 +81,80 @@ def replay_recording(rec: Recording, setup: ReplaySetup) -> dict[str, np.ndarray
     for name, ch in rec.channels.items():
         idx = np.searchsorted(out["t_ns"], ch.t_ns)
         res[name] = out[name][idx]
-    return res
+    return res, out
+
+
+def scenario_of(rec: Recording) -> Manoeuvre | None:
+    scen = (rec.metadata or {}).get("scenario")
+    if not isinstance(scen, dict):
+        return None
+    try:
+        return Manoeuvre(**scen)
+    except (TypeError, ValueError) as exc:
+        raise BagMetadataError(f"{rec.path}: metadata note: malformed scenario: {exc}") from None
+
+
+def _partial(rec: Recording, why: str) -> BagCorruptError:
+    return BagCorruptError(f"{rec.path}: corrupted (partial recording): {why}")
+
+
+def check_coverage(rec: Recording, setup: ReplaySetup, man: Manoeuvre | None, fresh: dict, mode: str) -> None:
+    """A bag must cover what it claims: the scenario's whole duration, the pedal
+    release at its time, every output topic without gaps, and samples around the
+    peaks of the fresh re-simulation (a bag cut before the peak, or thinned out, would
+    otherwise compare only the samples it has). Raises "corrupted (partial recording)"."""
+    o = setup.origin_ns
+    strict = mode == "strict"
+    if man is not None:
+        out_dt, in_dt = 1.0 / man.output_rate_hz, 1.0 / man.input_rate_hz
+        edge = 1.5 * out_dt if strict else 0.1
+        gap = 1.5 * out_dt if strict else 0.1
+        start, end = 0.0, man.duration_s
+        ped = rec.inputs[T.CLUTCH_PEDAL]
+        t_in = (ped.t_ns - o) * 1e-9
+        in_edge = 1.5 * in_dt if strict else 0.2
+        if t_in[0] > start + in_edge or t_in[-1] < end - in_dt - in_edge:
+            raise _partial(rec, f"clutch_pedal covers {t_in[0]:.3f} .. {t_in[-1]:.3f} s of the scenario's "
+                                f"0 .. {end:g} s ({man.name})")
+        released = np.flatnonzero((ped.values[:-1] >= 0.5) & (ped.values[1:] < 0.5))
+        if not len(released):
+            raise _partial(rec, f"the clutch pedal is never released (scenario {man.name}: at {man.release_s:g} s)")
+        t_rel = t_in[released[0] + 1]
+        if abs(t_rel - man.release_s) > in_edge:
+            raise _partial(rec, f"the clutch pedal is released at {t_rel:.4f} s, the scenario says "
+                                f"{man.release_s:g} s")
+    else:
+        # no scenario: the outputs must at least span the recorded inputs
+        t_all = np.union1d(rec.inputs[T.CLUTCH_PEDAL].t_ns, rec.inputs[T.THROTTLE].t_ns)
+        start, end = (t_all[0] - o) * 1e-9, (t_all[-1] - o) * 1e-9
+        steps = np.diff(rec.channels[f"{T.WHEEL_LEFT}.torque.y"].t_ns) * 1e-9
+        med = float(np.median(steps)) if len(steps) else 0.0
+        # without a scenario the rate is unknown: a single dropped message shows, a
+        # uniformly thinned-out bag cannot (docs/bags.md, known limits)
+        edge, gap = (max(1.5 * med, 1e-3), 3.0 * med) if strict else (0.1, 0.1)
+    for topic in T.OUTPUT_TOPICS:
+        t = (rec.stamps[topic] - o) * 1e-9
+        t = t[t >= -edge]
+        if not len(t) or t[0] > start + edge or t[-1] < end - edge:
+            span = f"{t[0]:.3f} .. {t[-1]:.3f} s" if len(t) else "nothing"
+            raise _partial(rec, f"{topic} covers {span} of {start:.3f} .. {end:.3f} s")
+        d = np.diff(t)
+        if len(d) and d.max() > gap:
+            k = int(np.argmax(d))
+            raise _partial(rec, f"{topic} has a gap of {d[k] * 1e3:.1f} ms after t = {t[k]:.4f} s "
+                                f"(at most {gap * 1e3:.1f} ms allowed: messages dropped?)")
+    # the peaks of the fresh run must be inside what the bag recorded
+    tols = TOLERANCES[mode]
+    t_fresh = (fresh["t_ns"] - o) * 1e-9
+    for name in HEADLINE:
+        y = fresh[name]
+        k = int(np.argmax(np.abs(y)))
+        t_pk = float(t_fresh[k])
+        t_rec = (rec.channels[name].t_ns - o) * 1e-9
+        window = tols["hub_torque"].peak_shift_s
+        if not np.any(np.abs(t_rec - t_pk) <= window + 1e-9):
+            raise _partial(rec, f"no {name} sample within {window * 1e3:.0f} ms of the peak the fresh "
+                                f"simulation has at {t_pk:.4f} s")
 
 
 def _inertias() -> list[str]:
@@ -90,11 +173,13 @@ def check_bag(path: str | Path, *, params_file: str | None = None, overrides: Ma
     if mode is None:
         # bags recorded from a live node carry real-time input timing: judge them loosely
         mode = "live" if (rec.metadata or {}).get("source") in ("record", "live-replay") else "strict"
+    man = scenario_of(rec)
     t0 = time.perf_counter()
-    rep = replay_recording(rec, setup)
+    rep, fresh = replay_full(rec, setup, None if man is None else setup.origin_ns + man.output_times_ns())
     replay_s = time.perf_counter() - t0
+    check_coverage(rec, setup, man, fresh, mode)
     t0 = time.perf_counter()
-    cmp = compare(rec.channels, rep, mode, origin_ns=setup.origin_ns)
+    cmp = compare(rec.channels, rep, mode, origin_ns=setup.origin_ns, trusted="replay")
     compare_s = time.perf_counter() - t0
     sim_s = (max(int(c.t_ns[-1]) for c in rec.channels.values()) - setup.origin_ns) * 1e-9
     return CheckResult(Path(path), cmp, setup, params_sha256(setup.params), read_s, replay_s, compare_s, sim_s,

@@ -92,6 +92,25 @@ LIVE = {
 
 TOLERANCES = {"strict": STRICT, "live": LIVE}
 
+# Beyond these no car's driveline goes (the reference vehicle peaks at ~2 kN m hub
+# torque, ~6 kN tyre force, ~700 rad/s engine speed): a recorded value past them is
+# damage, not a regression. Angles grow with distance: 1e7 rad is ~3000 km of rolling.
+PLAUSIBLE = {"hub_torque": 1e5, "tyre_force": 1e6, "position": 1e7, "velocity": 1e4,
+             "velocity_rattle": 1e4, "effort": 1e7, "effort_rattle": 1e7}
+UNITS = {"hub_torque": "N m", "tyre_force": "N", "position": "rad", "velocity": "rad/s",
+         "velocity_rattle": "rad/s", "effort": "N m", "effort_rattle": "N m"}
+
+
+def implausible(name: str, values: np.ndarray) -> tuple[int, str] | None:
+    """(index, why) of the first non-finite or physically absurd sample, else None."""
+    kind = _kind(name)
+    bad = ~np.isfinite(values) | (np.abs(values) > PLAUSIBLE[kind])
+    if not np.any(bad):
+        return None
+    i = int(np.argmax(bad))
+    return i, f"{float(values[i])!r} is {'not finite' if not np.isfinite(values[i]) else 'beyond any physical value'} " \
+              f"(|x| <= {PLAUSIBLE[kind]:g} {UNITS[kind]})"
+
 
 @dataclass
 class ChannelResult:
@@ -148,14 +167,21 @@ def _peak(t: np.ndarray, y: np.ndarray) -> tuple[float, float, int]:
 
 
 def compare_channel(name: str, t_s: np.ndarray, recorded: np.ndarray, replay: np.ndarray, tol: Tol,
-                    t_replay_s: np.ndarray | None = None) -> ChannelResult:
+                    t_replay_s: np.ndarray | None = None, trusted: str = "replay") -> ChannelResult:
     """``replay`` sampled at ``t_replay_s`` (default: the recorded times; else the
-    recorded trace is linearly interpolated onto the replay times)."""
+    recorded trace is linearly interpolated onto the replay times).
+
+    ``trusted`` says which trace the allowances scale with: ``"replay"`` (--check: the
+    fresh re-simulation) or ``"recorded"`` (--live: the verified reference bag, the
+    live node being under test). Scaling with the trace under test would let a
+    corrupted spike widen its own allowance."""
     if t_replay_s is None:
         t_replay_s, ref_at = t_s, recorded
     else:
         ref_at = np.interp(t_replay_s, t_s, recorded)
-    scale = float(np.max(np.abs(recorded))) if len(recorded) else 0.0
+    bound = replay if trusted == "replay" else recorded
+    finite = bound[np.isfinite(bound)]
+    scale = float(np.max(np.abs(finite))) if len(finite) else 0.0
     if tol.tube_s > 0 and len(recorded) > 1:
         lo, hi = _tube(t_s, recorded, tol.tube_s, t_replay_s)
         err = np.maximum(0.0, np.maximum(replay - hi, lo - replay))
@@ -168,10 +194,15 @@ def compare_channel(name: str, t_s: np.ndarray, recorded: np.ndarray, replay: np
     allowed = tol.trace_rtol * scale + tol.atol
     pk_rec, t_rec, _ = _peak(t_s, recorded)
     pk_rep, t_rep, _ = _peak(t_replay_s, replay)
-    allowed_pk = tol.peak_rtol * abs(pk_rec) + tol.atol
+    pk_ref = pk_rep if trusted == "replay" else pk_rec
+    allowed_pk = tol.peak_rtol * abs(pk_ref) + tol.atol if np.isfinite(pk_ref) else 0.0
     pk_err = abs(pk_rep - pk_rec)
-    near = np.abs(recorded) >= abs(pk_rec) - allowed_pk
-    flat = bool(np.any(np.abs(t_s[near] - t_rec) > tol.peak_shift_s))
+    if not np.isfinite(pk_err):
+        pk_err = np.inf
+    # a plateau (the trusted trace near its peak far from it) has no peak time to judge
+    t_b, y_b, t_pk_b = (t_replay_s, replay, t_rep) if trusted == "replay" else (t_s, recorded, t_rec)
+    near = np.abs(y_b) >= abs(pk_ref) - allowed_pk
+    flat = bool(np.any(np.abs(t_b[near] - t_pk_b) > tol.peak_shift_s))
     shift = None if flat else t_rep - t_rec
     r = ChannelResult(name, _kind(name), len(replay), scale, max_err, float(t_replay_s[k]) if len(err) else 0.0,
                       allowed, pk_rec, pk_rep, pk_err, allowed_pk, t_rec, t_rep, shift, tol.peak_shift_s, tol.gate)
@@ -214,10 +245,11 @@ class Comparison:
 
 
 def compare(recorded: dict, replay: dict, mode: str = "strict", replay_times: dict | None = None,
-            origin_ns: int = 0) -> Comparison:
+            origin_ns: int = 0, trusted: str = "replay") -> Comparison:
     """``recorded``: channel -> io.Channel; ``replay``: channel -> values, at the
     recorded times, or at ``replay_times[channel]`` (s since the origin). Times are
-    reported relative to ``origin_ns`` (the recording's t = 0)."""
+    reported relative to ``origin_ns`` (the recording's t = 0). ``trusted``: which
+    side the allowances scale with (:func:`compare_channel`)."""
     tols = TOLERANCES[mode]
     results = []
     for name, ch in recorded.items():
@@ -225,7 +257,7 @@ def compare(recorded: dict, replay: dict, mode: str = "strict", replay_times: di
             continue
         t_rep = None if replay_times is None else np.asarray(replay_times[name])
         results.append(compare_channel(name, (ch.t_ns - origin_ns) * 1e-9, ch.values, np.asarray(replay[name]),
-                                       tols[_kind(name)], t_rep))
+                                       tols[_kind(name)], t_rep, trusted))
     return Comparison(mode, results)
 
 

@@ -295,7 +295,13 @@ def read_bag(path: str | Path, *, namespace: str = "", with_outputs: bool = True
     if not p.exists():
         raise BagNotFoundError(f"{p}: no such bag (expected a rosbag2 directory or an .mcap file)")
     if p.is_dir() and not (p / "metadata.yaml").exists():
-        raise BagNotFoundError(f"{p}: not a rosbag2 bag directory (no metadata.yaml)")
+        # the same rule as `replay --check` (cli.expand_bags): a folder without
+        # metadata.yaml stands for the bags in it, so a lone .mcap in it is the bag
+        inside = sorted(f for f in p.glob("*.mcap") if f.is_file())
+        if len(inside) != 1:
+            raise BagNotFoundError(f"{p}: not a rosbag2 bag directory (no metadata.yaml) and "
+                                   + (f"{len(inside)} .mcap files in it: name one" if inside else "no .mcap file in it"))
+        p = inside[0]
     if p.is_file() and p.suffix != ".mcap":
         raise BagNotFoundError(f"{p}: not an .mcap file or rosbag2 directory")
     checks = verify_files(p, namespace)
@@ -315,7 +321,21 @@ def read_bag(path: str | Path, *, namespace: str = "", with_outputs: bool = True
         except Exception:  # noqa: BLE001
             pass
     check_content(rec, checks)
+    check_plausible(rec)
     return rec
+
+
+def check_plausible(rec: "Recording") -> None:
+    """Non-finite or physically absurd recorded outputs are damage (or a run that
+    diverged), never something a comparison may scale its tolerance by."""
+    from .compare import implausible
+
+    for name, ch in rec.channels.items():
+        bad = implausible(name, ch.values)
+        if bad is not None:
+            i, why = bad
+            raise BagCorruptError(f"{rec.path}: corrupted or implausible data: {name} at t = "
+                                  f"{(int(ch.t_ns[i]) - rec.origin_ns) * 1e-9:.4f} s: {why}")
 
 
 def verify_files(p: Path, namespace: str = "") -> list:

@@ -527,8 +527,9 @@ def live_replay(bag: str | Path, *, namespace: str = "", reset: bool = True, wai
         live_times[name] = rel[sel]
     if not live_vals or min(len(v) for v in live_vals.values()) < 10:
         raise LiveError("too few live outputs inside the recorded time window to compare")
+    # the verified reference bag sets the allowances, not the node under test
     cmp = compare({k: rec.channels[k] for k in live_vals}, live_vals, "live", replay_times=live_times,
-                  origin_ns=origin)
+                  origin_ns=origin, trusted="recorded")
     received = {n: live.topics.get(n, ("", 0))[1] for n in (*T.OUTPUT_TOPICS, T.DIAGNOSTICS)}
     res = LiveResult(Path(str(bag)), cmp, len(rel_in) * 2, received, float(end_rel), late, max_late,
                      reset_result, wall_s, live, rec, t0_ns, notes, [float(d) for d in shifts])
