@@ -32,8 +32,37 @@ def simulator_for(scenario: Scenario, params: VehicleModel | None = None, *,
     )
 
 
+# Batch runs keep every recorded channel in memory (History); past this the machine
+# would swap or die mid-run, so the run is refused up front with the estimate.
+HISTORY_LIMIT_BYTES = 2 * 1024**3
+
+
+def history_bytes(scenario: Scenario, step_s: float = STEP_S) -> int:
+    """Memory the recorded histories of a run take (samples x channels x 8 bytes)."""
+    from . import kernel as K
+
+    every = max(1, int(round(scenario.record_interval_s / step_s))) * step_s
+    return int((scenario.duration_s / every + 2) * K.N_CH * 8)
+
+
+def max_duration_s(record_interval_s: float = 1e-4, step_s: float = STEP_S) -> float:
+    from . import kernel as K
+
+    every = max(1, int(round(record_interval_s / step_s))) * step_s
+    return HISTORY_LIMIT_BYTES / (K.N_CH * 8) * every
+
+
 def simulate(scenario: Scenario, params: VehicleModel | None = None, *, step_s: float = STEP_S) -> History:
     """Run a scenario to its end and return every recorded channel."""
+    need = history_bytes(scenario, step_s)
+    if need > HISTORY_LIMIT_BYTES:
+        from .params import ParameterError
+
+        raise ParameterError(
+            f"scenario {scenario.name!r}: {scenario.duration_s:g} s recorded every {scenario.record_interval_s:g} s "
+            f"needs {need / 1024**3:.3g} GiB of history in memory, more than the {HISTORY_LIMIT_BYTES / 1024**3:g} GiB "
+            f"limit (at most {max_duration_s(scenario.record_interval_s, step_s):.0f} s at this record interval): "
+            f"shorten --duration or raise the scenario's record_interval_s")
     sim = simulator_for(scenario, params, step_s=step_s)
     sim.advance_to(scenario.pedal_release_s)
     sim.set_inputs(clutch_pedal=0.0)  # the foot slips off the pedal

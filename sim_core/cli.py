@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .params import ParameterError, VehicleModel, load_params, parse_override
+from .simulator import SimulationDiverged
 
 
 class CommandError(Exception):
@@ -82,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ParameterError, CommandError, FileNotFoundError) as exc:
+    except (ParameterError, CommandError, FileNotFoundError, SimulationDiverged) as exc:
         print(f"driveline {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 from .cli import CommandError, add_params_options, out_dir, params_from_args, print_json
 
@@ -11,7 +12,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_params_options(p)
     p.add_argument("--scenario", default="snap_start",
                    help="built-in scenario name or YAML file (built in: snap_start, snap_start_reverse, rolling_back_drop)")
-    p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
+    from .batch import HISTORY_LIMIT_BYTES, max_duration_s
+
+    p.add_argument("--duration", type=float, metavar="S",
+                   help=f"override the scenario's duration; every channel is kept in memory, limit "
+                        f"{HISTORY_LIMIT_BYTES / 1024**3:g} GiB: at most {max_duration_s():.0f} s at the built-in "
+                        f"scenarios' 0.1 ms record interval (refused up front beyond)")
     p.add_argument("--out", metavar="DIR", help="write PNG plots and the histories (CSV) here")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_simulate)
@@ -62,8 +68,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     params = params_from_args(args)
     scenario = load_scenario(args.scenario)
     if args.duration is not None:
-        if not args.duration > 0:
-            raise CommandError("--duration must be > 0")
+        if not (math.isfinite(args.duration) and args.duration > 0):
+            raise CommandError("--duration must be a finite number > 0")
         scenario = scenario.replace(duration_s=args.duration)
     history = simulate(scenario, params)
     summary = history.summary()

@@ -17,13 +17,25 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-import yaml
+from .userfiles import short
 
 REFERENCE_VEHICLE = "reference_vehicle.yaml"
 
 
 class ParameterError(ValueError):
-    """A parameter file or override is wrong; the message names key and file."""
+    """A parameter file or override is wrong; the message names key and file.
+
+    ``key`` (dotted, when one key is at fault) and ``why`` let a caller blame the
+    ``--set`` argument that brought the value instead of the file."""
+
+    def __init__(self, message: str, key: str | None = None, why: str | None = None) -> None:
+        super().__init__(message)
+        self.key = key
+        self.why = why if why is not None else message
+
+
+def _bad(source: str, key: str, why: str) -> ParameterError:
+    return ParameterError(f"{source}: {key}: {why}", key=key, why=why)
 
 
 # --- field helpers: the check travels with the field --------------------------------
@@ -201,35 +213,69 @@ def reference_vehicle_path() -> Path:
 
 def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> VehicleModel:
     """Load and validate a parameter file (None = the built-in reference vehicle)."""
+    from .userfiles import load_yaml, read_text
+
     p = Path(path) if path is not None else reference_vehicle_path()
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ParameterError(f"{p}: cannot read parameter file ({exc.strerror})") from None
-    try:
-        if p.suffix.lower() == ".toml":
+    text = read_text(p, "parameter file")
+    if p.suffix.lower() == ".toml":
+        try:
             raw = tomllib.loads(text)
-        else:
-            raw = yaml.safe_load(text)
-    except (yaml.YAMLError, tomllib.TOMLDecodeError) as exc:
-        raise ParameterError(f"{p}: not valid {'TOML' if p.suffix == '.toml' else 'YAML'}: {exc}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ParameterError(f"{p}: not valid TOML: {exc}") from None
+        except RecursionError:
+            raise ParameterError(f"{p}: TOML nested too deeply") from None
+    else:
+        raw = load_yaml(text, str(p))
     if not isinstance(raw, dict):
         raise ParameterError(f"{p}: top level must be a mapping of sections")
-    for key, value in (overrides or {}).items():
-        _set_dotted(raw, key, value, str(p))
-    return from_dict(raw, source=str(p))
+    overrides = dict(overrides or {})
+    try:
+        for key, value in overrides.items():
+            _set_dotted(raw, key, value, str(p))
+        return from_dict(raw, source=str(p))
+    except ParameterError as exc:
+        raise _blame_override(exc, overrides, p) from None
+
+
+def _blame_override(exc: ParameterError, overrides: Mapping[str, Any], file: Path) -> ParameterError:
+    """An error caused by a --set value names that --set argument, not the file."""
+    from .userfiles import short
+
+    for key, value in overrides.items():
+        if exc.key is not None and (exc.key == key or exc.key.startswith(key + "[")):
+            return ParameterError(f"--set {key}={short(value)}: {exc.why}", key=key, why=exc.why)
+    for key, value in overrides.items():  # a relation between keys, one of them overridden
+        if exc.key is not None and key in exc.why:
+            return ParameterError(f"--set {key}={short(value)}: {exc.key}: {exc.why} (parameters from {file})",
+                                  key=key, why=exc.why)
+    return exc
 
 
 def parse_override(text: str) -> tuple[str, Any]:
-    """'clutch.mu_static=0.3' -> ('clutch.mu_static', 0.3); the value is parsed as YAML."""
+    """'clutch.mu_static=0.3' -> ('clutch.mu_static', 0.3).
+
+    The value is parsed as YAML (lists, null, true/false), and text that Python reads
+    as a float is a float: YAML 1.1 wants ``1.0e+30`` where Python takes ``1e30``."""
+    from .userfiles import load_yaml, short
+
     if "=" not in text:
-        raise ParameterError(f"--set {text!r}: expected dotted.key=value")
+        raise ParameterError(f"--set {short(text)}: expected dotted.key=value")
     key, value = text.split("=", 1)
+    key = key.strip()
+    if not key:
+        raise ParameterError(f"--set {short(text)}: no key before '='")
     try:
-        parsed = yaml.safe_load(value)
-    except yaml.YAMLError:
+        parsed = load_yaml(value, f"--set {key}")
+    except ParameterError as exc:
+        if "not valid YAML" not in str(exc):
+            raise
         parsed = value
-    return key.strip(), parsed
+    if isinstance(parsed, str):
+        try:
+            parsed = float(parsed)
+        except ValueError:
+            pass
+    return key, parsed
 
 
 def _set_dotted(raw: dict, key: str, value: Any, source: str) -> None:
@@ -238,10 +284,12 @@ def _set_dotted(raw: dict, key: str, value: Any, source: str) -> None:
     for i, part in enumerate(parts[:-1]):
         nxt = node.get(part) if isinstance(node, dict) else None
         if not isinstance(nxt, dict):
-            raise ParameterError(f"{source}: override {key!r}: no section {'.'.join(parts[: i + 1])!r}")
+            why = f"no section {'.'.join(parts[: i + 1])!r} in {source}"
+            raise ParameterError(f"{source}: override {key!r}: {why}", key=key, why=why)
         node = nxt
     if parts[-1] not in node:
-        raise ParameterError(f"{source}: override {key!r}: unknown key")
+        why = f"unknown key (no {key!r} in {source})"
+        raise ParameterError(f"{source}: override {key!r}: {why}", key=key, why=why)
     node[parts[-1]] = value
 
 
@@ -269,17 +317,18 @@ def from_dict(raw: Mapping[str, Any], source: str = "<memory>") -> VehicleModel:
 def _build(cls: type, raw: Any, prefix: str, source: str) -> Any:
     where = prefix.rstrip(".") or "top level"
     if not isinstance(raw, Mapping):
-        raise ParameterError(f"{source}: {where}: expected a mapping, got {type(raw).__name__}")
+        raise _bad(source, where, f"expected a mapping, got {type(raw).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
     unknown = sorted(set(raw) - set(fields))
     if unknown:
-        raise ParameterError(f"{source}: unknown key {prefix}{unknown[0]}")
+        raise ParameterError(f"{source}: unknown key {prefix}{short(unknown[0])}", key=f"{prefix}{unknown[0]}",
+                             why="unknown key")
     values = {}
     for name, f in fields.items():
         key = prefix + name
         if name not in raw:
-            raise ParameterError(f"{source}: missing key {key}")
+            raise ParameterError(f"{source}: missing key {key}", key=key, why="missing key")
         hint = hints[name]
         if dataclasses.is_dataclass(hint):
             values[name] = _build(hint, raw[name], key + ".", source)
@@ -291,39 +340,39 @@ def _build(cls: type, raw: Any, prefix: str, source: str) -> Any:
 def _convert(hint: Any, value: Any, check: str, key: str, source: str) -> Any:
     if check == "str":
         if not isinstance(value, str):
-            raise ParameterError(f"{source}: {key}: expected text, got {value!r}")
+            raise _bad(source, key, f"expected text, got {short(value)}")
         return value
     optional = type(None) in typing.get_args(hint)
     if value is None:
         if optional:
             return None
-        raise ParameterError(f"{source}: {key}: a value is required (got null)")
+        raise _bad(source, key, "a value is required (got null)")
     origin = typing.get_origin(hint)
     if origin is tuple:
         if not isinstance(value, Sequence) or isinstance(value, str) or len(value) == 0:
-            raise ParameterError(f"{source}: {key}: expected a non-empty list of numbers, got {value!r}")
+            raise _bad(source, key, f"expected a non-empty list of numbers, got {short(value)}")
         return tuple(_number(v, check, f"{key}[{i}]", source) for i, v in enumerate(value))
     is_int = hint is int or int in typing.get_args(hint) and float not in typing.get_args(hint)
     number = _number(value, check, key, source)
     if is_int:
         if number != int(number):
-            raise ParameterError(f"{source}: {key}: expected a whole number, got {value!r}")
+            raise _bad(source, key, f"expected a whole number, got {short(value)}")
         return int(number)
     return number
 
 
 def _number(value: Any, check: str, key: str, source: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ParameterError(f"{source}: {key}: expected a number, got {value!r}")
+        raise _bad(source, key, f"expected a number, got {short(value)}")
     v = float(value)
     if not math.isfinite(v):
-        raise ParameterError(f"{source}: {key}: must be finite, got {value!r}")
+        raise _bad(source, key, f"must be finite, got {short(value)}")
     if check == "positive" and not v > 0:
-        raise ParameterError(f"{source}: {key}: must be > 0, got {value!r}")
+        raise _bad(source, key, f"must be > 0, got {short(value)}")
     if check == "nonneg" and v < 0:
-        raise ParameterError(f"{source}: {key}: must be >= 0, got {value!r}")
+        raise _bad(source, key, f"must be >= 0, got {short(value)}")
     if check == "unit" and not 0.0 <= v <= 1.0:
-        raise ParameterError(f"{source}: {key}: must be within 0..1, got {value!r}")
+        raise _bad(source, key, f"must be within 0..1, got {short(value)}")
     return v
 
 
@@ -331,7 +380,7 @@ def _check_relations(m: VehicleModel, source: str) -> None:
     """Checks that involve more than one key."""
 
     def fail(key: str, why: str) -> None:
-        raise ParameterError(f"{source}: {key}: {why}")
+        raise _bad(source, key, why)
 
     c = m.clutch
     if c.mu_static < c.mu_kinetic:

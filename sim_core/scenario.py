@@ -8,10 +8,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Mapping
 
-import yaml
-
 from .layout import GEARS
 from .params import ParameterError
+from .userfiles import short
 
 SCENARIO_DIR = "scenarios"
 
@@ -63,7 +62,7 @@ def from_mapping(raw: Mapping[str, Any], source: str) -> Scenario:
     known = {f.name: f for f in dataclasses.fields(Scenario)}
     for key in raw:
         if key not in known:
-            raise ParameterError(f"{source}: unknown scenario key {key!r}")
+            raise ParameterError(f"{source}: unknown scenario key {short(key)}")
     if "name" not in raw:
         raise ParameterError(f"{source}: missing scenario key 'name'")
     values = {}
@@ -74,7 +73,7 @@ def from_mapping(raw: Mapping[str, Any], source: str) -> Scenario:
             values[key] = value
         else:
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(f"{source}: scenario key {key!r} must be a number, got {value!r}")
+                raise ParameterError(f"{source}: scenario key {short(key)} must be a number, got {short(value)}")
             values[key] = float(value)
     return Scenario(**values)
 
@@ -87,12 +86,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if not builtin.is_file():
             raise ParameterError(f"no built-in scenario {str(name_or_path)!r}; have: {', '.join(builtin_scenarios())}")
         p = Path(str(builtin))
-    try:
-        raw = yaml.safe_load(p.read_text())
-    except OSError as exc:
-        raise ParameterError(f"{p}: cannot read scenario ({exc.strerror})") from None
-    except yaml.YAMLError as exc:
-        raise ParameterError(f"{p}: not valid YAML: {exc}") from None
+    from .userfiles import load_yaml, read_text
+
+    raw = load_yaml(read_text(p, "scenario file"), str(p))
     return from_mapping(raw, str(p))
 
 

@@ -31,6 +31,37 @@ class SimulationDiverged(RuntimeError):
     """The state became non-finite; the simulator refuses to go on until reset."""
 
 
+RK4_LIMIT = 2.78  # fixed-step RK4 is stable for an undamped mode while omega * h < 2.78
+
+
+def divergence_hint(params: VehicleModel, gear: str, step_s: float) -> str:
+    """The likely cause of a divergence, for the error message: the fastest local
+    oscillator (one coupling between its two inertias) against RK4's stability limit."""
+    try:
+        from .layout import ELEMENTS
+        from .linear import linear_model
+
+        lm = linear_model(params, gear)
+        J = lm.inertia_kg_m2
+        w = [math.sqrt(k * (1.0 / J[e.a] + r * r / J[e.b]))
+             for e, k, r in zip(ELEMENTS, lm.stiffness_nm_per_rad, lm.ratio)]
+        i = int(np.argmax(w))
+        wh = w[i] * step_s
+    except Exception:  # noqa: BLE001 - a hint only; parameters may be extreme
+        return "likely cause: a parameter far outside its physical range"
+    e = ELEMENTS[i]
+    from .layout import INERTIAS
+
+    fastest = (f"the fastest coupling is {e.name} between {INERTIAS[e.a]} and {INERTIAS[e.b]} "
+               f"({w[i] / (2 * math.pi):.3g} Hz, omega*h = {wh:.3g})")
+    if wh >= RK4_LIMIT:
+        return (f"likely cause: the {step_s * 1e6:g} us step is too large for that stiffness/inertia: "
+                f"{fastest}, RK4 needs omega*h < {RK4_LIMIT} (lower the stiffness, raise the inertia, "
+                f"or use a smaller step)")
+    return (f"likely cause: a stiffness, inertia or damping far outside its physical range ({fastest}, "
+            f"within RK4's limit {RK4_LIMIT} for the linear model; stops, lash and clutch are not in it)")
+
+
 @dataclass(frozen=True)
 class InitialCondition:
     """Where a run starts: engine speed, vehicle speed, gear; every spring relaxed,
@@ -206,7 +237,8 @@ class Simulator:
             self._chunks.append(rec[:rows] if rows >= rec.shape[0] - 2 else rec[:rows].copy())
         self._step += done
         if self.diverged:
-            raise SimulationDiverged(f"state became non-finite at t = {self.time_s:.6f} s")
+            raise SimulationDiverged(f"simulation diverged at t = {self.time_s:.6f} s (the state became "
+                                     f"non-finite); {divergence_hint(self.params, self.initial.gear, self.step_s)}")
 
     # -- outputs -------------------------------------------------------------------------
     def output(self) -> Outputs:

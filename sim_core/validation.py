@@ -44,32 +44,63 @@ class Comparison:
 
 
 def load_measured(path: str | Path) -> Measured:
-    """CSV with three columns time [s], LH torque [N m], RH torque [N m]; one header row allowed."""
+    """CSV with three columns time [s], LH torque [N m], RH torque [N m]; one header row allowed.
+
+    Parsed by numpy's C reader (a 1 MHz, 10 s DAQ file is 10 million rows); only
+    when that fails does a row-by-row pass find the row to blame."""
+    import io
+
+    from .userfiles import read_text
+
     p = Path(path)
+    text = read_text(p, "CSV file of measured data")
+    first = next((ln for ln in text.splitlines()[:50] if ln.strip()), "")
+    header = 1 if first and not _is_number(first.split(",")[0]) else 0
     try:
-        lines = list(csv.reader(p.read_text().splitlines()))
-    except OSError as exc:
-        raise ParameterError(f"{p}: cannot read measured data ({exc.strerror})") from None
-    rows = [r for r in lines if r and any(c.strip() for c in r)]
+        a = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=_skip_rows(text, header), usecols=(0, 1, 2),
+                       dtype=np.float64, ndmin=2, comments=None, quotechar='"')
+    except (ValueError, IndexError):
+        _blame_row(p, text)  # raises with the row; falls through only if every row looks fine
+        raise ParameterError(f"{p}: not a CSV of three numeric columns (time_s, lh_nm, rh_nm)") from None
+    bad = ~np.all(np.isfinite(a), axis=1)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        raise ParameterError(f"{p}: data row {i + 1}: non-finite value in {a[i].tolist()}")
+    if len(a) < 16:
+        raise ParameterError(f"{p}: need at least 16 samples, got {len(a)}")
+    steps = np.diff(a[:, 0])
+    if np.any(steps <= 0):
+        i = int(np.argmax(steps <= 0))
+        raise ParameterError(f"{p}: time column must be strictly increasing (data row {i + 2}: "
+                             f"{a[i + 1, 0]!r} after {a[i, 0]!r})")
+    return Measured(a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy(), str(p))
+
+
+def _skip_rows(text: str, header: int) -> int:
+    """Leading blank lines plus the header line."""
+    if not header:
+        return 0
+    n = 0
+    for ln in text.splitlines():
+        n += 1
+        if ln.strip():
+            return n
+    return n
+
+
+def _blame_row(p: Path, text: str) -> None:
+    from .userfiles import short
+
+    rows = [r for r in csv.reader(text.splitlines()) if r and any(c.strip() for c in r)]
     if rows and not _is_number(rows[0][0]):
         rows = rows[1:]  # header
-    data = []
     for i, r in enumerate(rows, start=1):
         if len(r) < 3:
             raise ParameterError(f"{p}: data row {i}: expected 3 columns (time_s, lh_nm, rh_nm), got {len(r)}")
         try:
-            vals = [float(c) for c in r[:3]]
+            [float(c) for c in r[:3]]
         except ValueError:
-            raise ParameterError(f"{p}: data row {i}: not a number in {r[:3]}") from None
-        if not all(math.isfinite(v) for v in vals):
-            raise ParameterError(f"{p}: data row {i}: non-finite value in {r[:3]}")
-        data.append(vals)
-    if len(data) < 16:
-        raise ParameterError(f"{p}: need at least 16 samples, got {len(data)}")
-    a = np.array(data)
-    if np.any(np.diff(a[:, 0]) <= 0):
-        raise ParameterError(f"{p}: time column must be strictly increasing")
-    return Measured(a[:, 0], a[:, 1], a[:, 2], str(p))
+            raise ParameterError(f"{p}: data row {i}: not a number in {short(r[:3])}") from None
 
 
 def _is_number(s: str) -> bool:
@@ -85,24 +116,97 @@ def _peak(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return float(y[i]), float(t[i])
 
 
+MAX_SHIFT_S = 0.2  # alignment searches +-0.2 s
+MIN_OVERLAP_S = 2 * MAX_SHIFT_S
+
+
+def check_time_axes(t_sim: np.ndarray, t_meas: np.ndarray, source: str = "measured data") -> None:
+    """Refuse, with the reason, a measurement that cannot be compared: time in the
+    wrong unit, no overlap with the simulation, or too short an overlap to align."""
+    sim_span = float(t_sim[-1] - t_sim[0])
+    meas_span = float(t_meas[-1] - t_meas[0])
+    if meas_span > 10 * sim_span:
+        hint = " (is the time column in milliseconds? it must be seconds)" if meas_span / 1000 <= 10 * sim_span else ""
+        raise ParameterError(f"{source}: time runs {t_meas[0]:g} .. {t_meas[-1]:g} s, {meas_span / sim_span:.0f} "
+                             f"times the simulated {sim_span:g} s{hint}")
+    lo, hi = max(t_sim[0], t_meas[0]), min(t_sim[-1], t_meas[-1])
+    if hi <= lo:
+        raise ParameterError(f"{source}: no time overlap: measured {t_meas[0]:g} .. {t_meas[-1]:g} s, "
+                             f"simulated {t_sim[0]:g} .. {t_sim[-1]:g} s")
+    if hi - lo < MIN_OVERLAP_S:
+        raise ParameterError(f"{source}: measured and simulated time overlap for only {hi - lo:.3g} s "
+                             f"({lo:g} .. {hi:g} s); aligning them by up to +-{MAX_SHIFT_S:g} s needs at "
+                             f"least {MIN_OVERLAP_S:g} s")
+
+
+def _on_grid(t: np.ndarray, y: np.ndarray, t0: float, g: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(values, mask) of a trace on the grid t0 + k g: mean of the samples in each cell
+    when they are denser than the grid, else linear interpolation inside their span."""
+    grid = t0 + g * np.arange(n)
+    dt = float(np.median(np.diff(t)))
+    if dt < g / 2:
+        idx = np.rint((t - t0) / g).astype(np.int64)
+        keep = (idx >= 0) & (idx < n)
+        cnt = np.bincount(idx[keep], minlength=n)
+        tot = np.bincount(idx[keep], weights=y[keep], minlength=n)
+        mask = cnt > 0
+        return np.where(mask, tot / np.maximum(cnt, 1), 0.0), mask
+    mask = (grid >= t[0]) & (grid <= t[-1])
+    return np.where(mask, np.interp(grid, t, y), 0.0), mask
+
+
+def best_shift(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_meas: np.ndarray,
+               max_shift_s: float = MAX_SHIFT_S) -> float:
+    """The shift s of the simulation (sim(t - s) against meas(t)) with the least RMS
+    difference, |s| <= max_shift_s, by FFT correlation on a common uniform grid (step
+    = the coarser of the two sample steps), refined between grid points by a parabola."""
+    from scipy.signal import fftconvolve
+
+    g = max(float(np.median(np.diff(t_meas))), float(np.median(np.diff(t_sim))))
+    t0 = min(t_sim[0], t_meas[0])
+    n = int(np.floor((max(t_sim[-1], t_meas[-1]) - t0) / g)) + 1
+    a, m = _on_grid(t_meas, y_meas, t0, g, n)
+    b, q = _on_grid(t_sim, y_sim, t0, g, n)
+    m, q = m.astype(float), q.astype(float)
+
+    def corr(x, y):  # S(L) = sum_k x[k] y[k - L] for every lag L = -(n-1) .. n-1
+        return fftconvolve(x, y[::-1], mode="full")
+
+    k = min(int(round(max_shift_s / g)), n - 1)
+    lags = slice(n - 1 - k, n + k)
+    count = corr(m, q)[lags]
+    sq = corr(m * a * a, q)[lags] + corr(m, q * b * b)[lags] - 2 * corr(m * a, q * b)[lags]
+    ok = count > 15.5
+    if not np.any(ok):
+        return 0.0
+    mse = np.where(ok, np.maximum(sq, 0.0) / np.maximum(count, 1.0), np.inf)
+    j = int(np.argmin(mse))
+    frac = 0.0
+    if 0 < j < len(mse) - 1 and np.all(np.isfinite(mse[j - 1:j + 2])):
+        y0, y1, y2 = mse[j - 1], mse[j], mse[j + 1]
+        den = y0 - 2 * y1 + y2
+        frac = 0.5 * (y0 - y2) / den if den > 0 else 0.0
+    return float((j - k + frac) * g)
+
+
 def compare_side(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_meas: np.ndarray,
-                 max_shift_s: float = 0.2) -> SideComparison:
+                 max_shift_s: float = MAX_SHIFT_S) -> SideComparison:
     ps, ts = _peak(t_sim, y_sim)
     pm, tm = _peak(t_meas, y_meas)
     f_sim = dominant_frequency_hz(t_sim, y_sim, ts, ts + 1.5)
-    f_meas = dominant_frequency_hz(t_meas, y_meas, tm, tm + 1.5)
-    # alignment: the time shift of the simulation that best matches the measurement
-    dt = float(np.median(np.diff(t_meas)))
-    shifts = np.arange(-max_shift_s, max_shift_s + dt / 2, dt)
-    best, best_rms = 0.0, math.inf
-    for s in shifts:
-        sel = (t_meas - s >= t_sim[0]) & (t_meas - s <= t_sim[-1])
-        if sel.sum() < 16:
-            continue
-        ys = np.interp(t_meas[sel] - s, t_sim, y_sim)
-        rms = float(np.sqrt(np.mean((ys - y_meas[sel]) ** 2)))
-        if rms < best_rms:
-            best, best_rms = float(s), rms
+    # a dense DAQ record: its spectrum from cell means at the simulation's step (same band)
+    dt_sim = float(np.median(np.diff(t_sim)))
+    if float(np.median(np.diff(t_meas))) < dt_sim / 2:
+        n = int(np.floor((t_meas[-1] - t_meas[0]) / dt_sim)) + 1
+        yg, mg = _on_grid(t_meas, y_meas, float(t_meas[0]), dt_sim, n)
+        tg = t_meas[0] + dt_sim * np.arange(n)
+        f_meas = dominant_frequency_hz(tg[mg], yg[mg], tm, tm + 1.5)
+    else:
+        f_meas = dominant_frequency_hz(t_meas, y_meas, tm, tm + 1.5)
+    best = best_shift(t_sim, y_sim, t_meas, y_meas, max_shift_s)
+    sel = (t_meas - best >= t_sim[0]) & (t_meas - best <= t_sim[-1])
+    ys = np.interp(t_meas[sel] - best, t_sim, y_sim)
+    best_rms = float(np.sqrt(np.mean((ys - y_meas[sel]) ** 2))) if sel.sum() else math.inf
     return SideComparison(
         peak_measured_nm=pm, peak_simulated_nm=ps, peak_error_nm=ps - pm,
         peak_error_pct=(ps - pm) / abs(pm) * 100 if pm else math.nan,
@@ -113,6 +217,7 @@ def compare_side(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_mea
 
 
 def compare(h: History, measured: Measured) -> Comparison:
+    check_time_axes(h.t, measured.time_s, measured.source)
     return Comparison({
         side: compare_side(h.t, h.torque(elem), measured.time_s, getattr(measured, f"{side}_nm"))
         for side, elem in SIDES.items()

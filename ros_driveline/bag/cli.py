@@ -342,6 +342,7 @@ def cmd_info(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry: ``python -m ros_driveline.bag make ...`` == ``driveline bag make ...``."""
     from sim_core.params import ParameterError
+    from sim_core.simulator import SimulationDiverged
 
     parser = argparse.ArgumentParser(prog="driveline")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -353,7 +354,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (ParameterError, CommandError, FileNotFoundError) as exc:
+    except (ParameterError, CommandError, FileNotFoundError, SimulationDiverged) as exc:
         print(f"driveline bag: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
