@@ -120,19 +120,61 @@ def cmd_can_sim(args: argparse.Namespace) -> int:
 
 def _start_server(port: int, channel: str):
     """A python-can-remote server on 127.0.0.1 serving the in-process virtual bus."""
-    import logging
     import threading
 
     from can_remote import RemoteServer
     from sim_core.cli import CommandError
 
-    logging.getLogger("can_remote").setLevel(logging.WARNING)
+    class QuietServer(RemoteServer):
+        """A client that vanishes (reset, broken pipe) is one line, never a traceback
+        (socketserver prints the whole traceback of any error in a request)."""
+
+        def handle_error(self, request, client_address):  # noqa: ARG002 - socketserver's signature
+            exc = sys.exc_info()[1]
+            _client_gone(client_address, exc)
+
+    _quiet_remote_logging()
     try:
-        server = RemoteServer("127.0.0.1", port, interface="virtual", channel=channel)
+        server = QuietServer("127.0.0.1", port, interface="virtual", channel=channel)
     except OSError as exc:
         raise CommandError(f"--serve {port}: cannot listen on 127.0.0.1:{port}: {exc}") from None
     threading.Thread(target=server.serve_forever, name="can-remote-server", daemon=True).start()
     return server
+
+
+def _client_gone(client_address, exc: BaseException | None) -> None:
+    who = f"{client_address[0]}:{client_address[1]}" if client_address else "a client"
+    what = "disconnected abruptly" if isinstance(exc, (ConnectionError, TimeoutError)) else "failed"
+    print(f"can-sim: bus client {who} {what} ({type(exc).__name__}: {exc}); still serving",
+          file=sys.stderr, flush=True)
+
+
+def _quiet_remote_logging() -> None:
+    """python-can-remote logs a failing client with logger.exception (a traceback on
+    stderr through logging's last-resort handler) and lets a failing send thread die
+    with one: both become one line."""
+    import logging
+    import threading
+
+    class OneLine(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            exc = record.exc_info[1] if record.exc_info else None
+            text = f"{type(exc).__name__}: {exc}" if exc is not None else record.getMessage()
+            print(f"can-sim: bus server: {text}", file=sys.stderr, flush=True)
+
+    log = logging.getLogger("can_remote")
+    log.setLevel(logging.WARNING)
+    log.handlers = [OneLine()]
+    log.propagate = False
+    previous = threading.excepthook
+
+    def hook(args) -> None:
+        if isinstance(args.exc_value, (ConnectionError, OSError)) and args.thread is not threading.main_thread():
+            _client_gone(None, args.exc_value)
+            return
+        previous(args)
+
+    threading.excepthook = hook
 
 
 def main(argv: list[str] | None = None) -> int:

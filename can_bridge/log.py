@@ -43,13 +43,109 @@ def loggable(msg: can.Message) -> can.Message:
     return m
 
 
-def read_log(path: str) -> list[can.Message]:
-    """Every frame of a log file, in file order."""
+class LogError(ValueError):
+    """A log file that cannot be used as it is; the message names the file (and line)."""
+
+
+class _CountingLines:
+    """A text file for python-can's line readers that knows which line it is on, so
+    a parse error can name it."""
+
+    def __init__(self, fh) -> None:
+        self._fh = fh
+        self.line = 0
+        self.last = ""
+
+    def __iter__(self):
+        return self
+
+    def __next__(self) -> str:
+        text = next(self._fh)
+        self.line += 1
+        self.last = text
+        return text
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+def read_log(path: str, *, warnings: list[str] | None = None) -> list[can.Message]:
+    """Every frame of a log file, in file order.
+
+    Refused (:class:`LogError`, naming file and line): unparsable, non-UTF-8, binary
+    garbage, truncated (.asc without its closing line, .log whose last line is cut,
+    .blf shorter than its header says). Frames out of time order are reported in
+    ``warnings`` (or refused when no list is given)."""
     _check_suffix(path)
-    if not Path(path).is_file():
+    p = Path(path)
+    if not p.is_file():
         raise FileNotFoundError(path)
-    with can.LogReader(path) as reader:
-        return list(reader)
+    if p.stat().st_size == 0:
+        raise LogError(f"{path}: empty file (no frames)")
+    suffix = p.suffix.lower()
+    lines: list[int] = []
+    msgs = _read_blf(p) if suffix == ".blf" else _read_text_log(p, suffix, lines)
+    back = [i for i in range(1, len(msgs)) if msgs[i].timestamp < msgs[i - 1].timestamp]
+    if back:
+        i = back[0]
+        where = f"frame {i + 1}" if suffix == ".blf" else f"line {lines[i]}"
+        text = (f"{path}: {where}: time goes back by {msgs[i - 1].timestamp - msgs[i].timestamp:.6f} s "
+                f"({len(back)} frames out of time order): the log is not sorted")
+        if warnings is None:
+            raise LogError(text)
+        warnings.append(text)
+    return msgs
+
+
+def _read_text_log(p: Path, suffix: str, line_of: list[int]) -> list[can.Message]:
+    """Frames of a .log/.asc; ``line_of`` gets the line number of each."""
+    reader_cls = can.ASCReader if suffix == ".asc" else can.CanutilsLogReader
+    msgs: list[can.Message] = []
+    with p.open("r", encoding="utf-8", newline="") as fh:
+        lines = _CountingLines(fh)
+        try:
+            for m in reader_cls(lines):
+                line_of.append(lines.line)
+                msgs.append(m)
+        except UnicodeDecodeError as exc:
+            raise LogError(f"{p}:{lines.line + 1}: not UTF-8 text (byte 0x{exc.object[exc.start]:02x}): "
+                           f"not a {suffix} log") from None
+        except Exception as exc:  # noqa: BLE001 - python-can raises ValueError, IndexError, ...
+            raise LogError(f"{p}:{lines.line}: cannot parse this line as a {suffix} frame "
+                           f"({type(exc).__name__}: {str(exc)[:120]}): {lines.last.strip()[:80]!r}") from None
+    if suffix == ".asc" and not lines.last.strip().lower().startswith("end triggerblock"):
+        raise LogError(f"{p}:{lines.line}: truncated: the .asc log has no closing 'End TriggerBlock' line "
+                       f"({len(msgs)} frames read)")
+    if suffix == ".log" and lines.last and not lines.last.endswith("\n"):
+        raise LogError(f"{p}:{lines.line}: truncated: the last line is cut (no newline at the end of the file)")
+    return msgs
+
+
+def _read_blf(p: Path) -> list[can.Message]:
+    from can.io.blf import FILE_HEADER_STRUCT
+
+    size = p.stat().st_size
+    head = p.read_bytes()[:FILE_HEADER_STRUCT.size]
+    if len(head) < FILE_HEADER_STRUCT.size or not head.startswith(b"LOGG"):
+        raise LogError(f"{p}: not a BLF file (no 'LOGG' file header)")
+    header = FILE_HEADER_STRUCT.unpack(head)
+    declared = header[10]
+    if declared == 0:
+        raise LogError(f"{p}: truncated: the BLF header has no file size (the writer never finished)")
+    if size < declared:
+        raise LogError(f"{p}: truncated: the BLF header says {declared} bytes, the file has {size}")
+    msgs: list[can.Message] = []
+    try:
+        with can.BLFReader(str(p)) as reader:
+            for m in reader:
+                msgs.append(m)
+    except Exception as exc:  # noqa: BLE001 - BLFParseError, struct.error, zlib.error on damaged files
+        raise LogError(f"{p}: corrupted BLF data after {len(msgs)} frames ({type(exc).__name__}: "
+                       f"{str(exc)[:120] or 'unreadable object'})") from None
+    if header[12] and len(msgs) < header[12]:
+        raise LogError(f"{p}: truncated or corrupted: the BLF header counts {header[12]} objects, "
+                       f"{len(msgs)} frames could be read")
+    return msgs
 
 
 def write_log(path: str, messages: Iterable[can.Message]) -> int:
@@ -141,7 +237,9 @@ def info(messages: list[can.Message]) -> dict:
     for m in messages:
         k = f"0x{m.arbitration_id:X}"
         ids[k] = ids.get(k, 0) + 1
-    span = messages[-1].timestamp - messages[0].timestamp if messages else 0.0
+    # max - min: an unsorted log (warned about) still has a non-negative duration
+    ts = [m.timestamp for m in messages]
+    span = max(ts) - min(ts) if ts else 0.0
     return {"frames": len(messages), "duration_s": span, "frames_per_id": ids}
 
 
@@ -179,7 +277,10 @@ def run(args: argparse.Namespace) -> int:
     from .rig import open_bus
 
     if args.log_cmd == "info":
-        d = info(read_log(args.file))
+        warnings: list[str] = []
+        d = info(read_log(args.file, warnings=warnings))
+        for w in warnings:
+            print(f"can-log info: warning: {w}", file=sys.stderr)
         if args.json:
             print(json.dumps(d, indent=2))
         else:

@@ -54,7 +54,7 @@ def load_measured(path: str | Path) -> Measured:
 
     p = Path(path)
     text = read_text(p, "CSV file of measured data")
-    first = next((ln for ln in text.splitlines()[:50] if ln.strip()), "")
+    first = next((ln for ln in text[:65536].splitlines() if ln.strip()), "")
     header = 1 if first and not _is_number(first.split(",")[0]) else 0
     try:
         a = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=_skip_rows(text, header), usecols=(0, 1, 2),
@@ -139,11 +139,16 @@ def check_time_axes(t_sim: np.ndarray, t_meas: np.ndarray, source: str = "measur
                              f"least {MIN_OVERLAP_S:g} s")
 
 
+def _step(t: np.ndarray) -> float:
+    """Mean sample step (time is strictly increasing; a median would sort 10^7 values)."""
+    return float(t[-1] - t[0]) / (len(t) - 1)
+
+
 def _on_grid(t: np.ndarray, y: np.ndarray, t0: float, g: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     """(values, mask) of a trace on the grid t0 + k g: mean of the samples in each cell
     when they are denser than the grid, else linear interpolation inside their span."""
     grid = t0 + g * np.arange(n)
-    dt = float(np.median(np.diff(t)))
+    dt = _step(t)
     if dt < g / 2:
         idx = np.rint((t - t0) / g).astype(np.int64)
         keep = (idx >= 0) & (idx < n)
@@ -160,22 +165,23 @@ def best_shift(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_meas:
     """The shift s of the simulation (sim(t - s) against meas(t)) with the least RMS
     difference, |s| <= max_shift_s, by FFT correlation on a common uniform grid (step
     = the coarser of the two sample steps), refined between grid points by a parabola."""
-    from scipy.signal import fftconvolve
-
-    g = max(float(np.median(np.diff(t_meas))), float(np.median(np.diff(t_sim))))
+    g = max(_step(t_meas), _step(t_sim))
     t0 = min(t_sim[0], t_meas[0])
     n = int(np.floor((max(t_sim[-1], t_meas[-1]) - t0) / g)) + 1
     a, m = _on_grid(t_meas, y_meas, t0, g, n)
     b, q = _on_grid(t_sim, y_sim, t0, g, n)
     m, q = m.astype(float), q.astype(float)
-
-    def corr(x, y):  # S(L) = sum_k x[k] y[k - L] for every lag L = -(n-1) .. n-1
-        return fftconvolve(x, y[::-1], mode="full")
-
+    nfft = 1 << int(np.ceil(np.log2(2 * n)))
+    F = lambda x: np.fft.rfft(x, nfft)  # noqa: E731
+    Fm, Fq = F(m), F(q)
     k = min(int(round(max_shift_s / g)), n - 1)
-    lags = slice(n - 1 - k, n + k)
-    count = corr(m, q)[lags]
-    sq = corr(m * a * a, q)[lags] + corr(m, q * b * b)[lags] - 2 * corr(m * a, q * b)[lags]
+    lags = np.arange(-k, k + 1)
+
+    def corr(fx, fy):  # S(L) = sum_k x[k] y[k - L] at the lags -k .. k (circular, padded to 2n)
+        return np.fft.irfft(fx * np.conj(fy), nfft)[lags % nfft]
+
+    count = corr(Fm, Fq)
+    sq = corr(F(m * a * a), Fq) + corr(Fm, F(q * b * b)) - 2 * corr(F(m * a), F(q * b))
     ok = count > 15.5
     if not np.any(ok):
         return 0.0
@@ -195,8 +201,8 @@ def compare_side(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_mea
     pm, tm = _peak(t_meas, y_meas)
     f_sim = dominant_frequency_hz(t_sim, y_sim, ts, ts + 1.5)
     # a dense DAQ record: its spectrum from cell means at the simulation's step (same band)
-    dt_sim = float(np.median(np.diff(t_sim)))
-    if float(np.median(np.diff(t_meas))) < dt_sim / 2:
+    dt_sim = _step(t_sim)
+    if _step(t_meas) < dt_sim / 2:
         n = int(np.floor((t_meas[-1] - t_meas[0]) / dt_sim)) + 1
         yg, mg = _on_grid(t_meas, y_meas, float(t_meas[0]), dt_sim, n)
         tg = t_meas[0] + dt_sim * np.arange(n)
