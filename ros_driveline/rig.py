@@ -334,13 +334,22 @@ def _ros_listen(args: argparse.Namespace) -> int:
     print(f"listen: recording {_topic(ns, 'wheel_torque/left')} and .../right "
           f"(stops {args.after_release:g} s after the pedal release, at most {args.duration:g} s; Ctrl-C stops)",
           file=sys.stderr, flush=True)
+    from .single_source import extra_publishers, refusal
+
+    watched = [_topic(ns, t) for t in ("wheel_torque/left", "wheel_torque/right", "clutch_pedal", "throttle")]
     start = time.monotonic()
+    next_check = start + 0.5
     interrupted = False
     try:
         while True:
             now = time.monotonic()
             if now - start >= args.duration:
                 break
+            if rec.torque and now >= next_check:  # the node is up and discovered: is it alone?
+                problems = extra_publishers(n, watched)
+                if problems:
+                    raise CommandError(refusal(problems))
+                next_check = now + 0.5
             rel = state["released_at"]
             if args.after_release > 0 and rel is not None and now - rel >= args.after_release:
                 break

@@ -181,6 +181,14 @@ def _subscribe(ros: _Ros, sink: _Sink, names: list[str]) -> None:
         ros.node.create_subscription(cls[typ], name, sink.cb(name), qos, raw=True)
 
 
+def _refuse_mixed_sources(ros: "_Ros", names: list[str]) -> None:
+    from ..single_source import extra_publishers, refusal
+
+    problems = extra_publishers(ros.node, names)
+    if problems:
+        raise LiveError(refusal(problems))
+
+
 def _wait_for_outputs(sink: _Sink, timeout_s: float, what: str) -> None:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -229,6 +237,8 @@ def record(out: str | Path, *, duration_s: float | None = None, namespace: str =
         _subscribe(ros, sink, names)
         ros.start()
         _wait_for_outputs(sink, wait_s, f"/{T.absolute(T.WHEEL_LEFT, namespace).lstrip('/')}")
+        watched = [n for n in names if n != T.DIAGNOSTICS]
+        _refuse_mixed_sources(ros, watched)
         node_params = ros.get_node_parameters(["vehicle_params_file", "initial_engine_speed_rpm",
                                                "launch_speed_rpm", "pacing", "publish_rate_hz"])
         # the node's epoch after a reset is its first tick after the request: take the
@@ -263,13 +273,19 @@ def record(out: str | Path, *, duration_s: float | None = None, namespace: str =
         if on_ready is not None:
             on_ready()
         t0 = time.monotonic()
+        next_check = t0 + 0.5
         try:
             while not stop.is_set():
-                if duration_s is not None and time.monotonic() - t0 >= duration_s:
+                now = time.monotonic()
+                if duration_s is not None and now - t0 >= duration_s:
                     break
+                if now >= next_check:  # a second simulator can appear (or be discovered) later
+                    _refuse_mixed_sources(ros, watched)
+                    next_check = now + 0.5
                 time.sleep(0.02)
         except KeyboardInterrupt:
             pass
+        _refuse_mixed_sources(ros, watched)
         with sink.lock:
             sink.on_message = None
             counts = {n: len(sink.rows.get(n, [])) for n in names}
