@@ -322,8 +322,8 @@ def _build(cls: type, raw: Any, prefix: str, source: str) -> Any:
     fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
     unknown = sorted(set(raw) - set(fields))
     if unknown:
-        raise ParameterError(f"{source}: unknown key {prefix}{short(unknown[0])}", key=f"{prefix}{unknown[0]}",
-                             why="unknown key")
+        name = unknown[0] if isinstance(unknown[0], str) and len(unknown[0]) <= 80 else short(unknown[0])
+        raise ParameterError(f"{source}: unknown key {prefix}{name}", key=f"{prefix}{name}", why="unknown key")
     values = {}
     for name, f in fields.items():
         key = prefix + name
