@@ -123,7 +123,8 @@ def modes(m: VehicleModel, gear: str = "first") -> Modes:
     zeta = np.where(tyre_frac >= dp.tyre_energy_fraction, dp.tyre_ratio, dp.driveline_ratio)
     zeta[0] = 0.0  # rigid-body mode carries no damping
     C_modal = M @ phi @ np.diag(2.0 * zeta * w) @ phi.T @ M
-    c, C_fit, err = fit_element_damping(G, C_modal, phi, w)
+    c, C_fit, err = fit_element_damping(G, C_modal, phi, w,
+                                        c_min=dp.element_min_ratio * element_critical_damping(lm))
     return Modes(
         dof_names=tuple(INERTIAS[i] for i in idx),
         natural_frequencies_hz=w / (2 * math.pi),
@@ -139,8 +140,20 @@ def modes(m: VehicleModel, gear: str = "first") -> Modes:
     )
 
 
-def fit_element_damping(G: np.ndarray, C_target: np.ndarray, phi: np.ndarray, w: np.ndarray):
-    """One non-negative damper per element so that sum_e c_e g_e g_e^T ~ C_target.
+def element_critical_damping(lm: LinearModel) -> np.ndarray:
+    """Critical damping 2 sqrt(k mu) of each element alone, mu the reduced inertia of its
+    two ends seen in its deflection phi_a - r phi_b [N m s/rad]."""
+    mu = np.empty(len(ELEMENTS))
+    for e, el in enumerate(ELEMENTS):
+        r = lm.ratio[e]
+        mu[e] = 1.0 / (1.0 / lm.inertia_kg_m2[el.a] + r * r / lm.inertia_kg_m2[el.b])
+    return 2.0 * np.sqrt(lm.stiffness_nm_per_rad * mu)
+
+
+def fit_element_damping(G: np.ndarray, C_target: np.ndarray, phi: np.ndarray, w: np.ndarray,
+                        c_min: np.ndarray | None = None):
+    """One damper per element, at least ``c_min`` (default 0), so that
+    sum_e c_e g_e g_e^T ~ C_target.
 
     Least squares on the damping matrix's own structure (one coefficient per element),
     with the residual taken in modal coordinates, entry (i, j) scaled by
@@ -150,6 +163,8 @@ def fit_element_damping(G: np.ndarray, C_target: np.ndarray, phi: np.ndarray, w:
     dampers cannot give one damping ratio from 1 Hz to kHz, so the weighting favours the
     low modes (their ratios land near the targets) and lets the kHz modes, irrelevant to
     the peaks, come out over-damped. ``achieved_damping_ratios`` reports what results.
+    The lower bound keeps the fit from leaving an element undamped (it puts the stiff
+    gear meshes at exactly 0 otherwise, and their lash then rattles for ever).
     """
     flex = np.flatnonzero(w > 1e-6 * max(float(w.max()), 1.0))
     pf = phi[:, flex]
@@ -158,7 +173,11 @@ def fit_element_damping(G: np.ndarray, C_target: np.ndarray, phi: np.ndarray, w:
     iu = np.triu_indices(flex.size)
     target = (pf.T @ C_target @ pf * scale)[iu]
     A = np.stack([((pf.T @ np.outer(g, g) @ pf) * scale)[iu] for g in G], axis=1)
-    c, _ = scipy.optimize.nnls(A, target)
+    lo = np.zeros(G.shape[0]) if c_min is None else np.asarray(c_min, dtype=float)
+    if not lo.any():
+        c, _ = scipy.optimize.nnls(A, target)
+    else:  # bounded least squares; the same problem as NNLS with the floor moved up
+        c = scipy.optimize.lsq_linear(A, target, bounds=(lo, np.inf), method="bvls", tol=1e-12).x
     C_fit = G.T @ np.diag(c) @ G
     norm = float(np.linalg.norm(target))
     err = float(np.linalg.norm(A @ c - target) / norm) if norm > 0 else 0.0

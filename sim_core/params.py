@@ -177,6 +177,9 @@ class DampingParams:
     driveline_ratio: float = _nonneg("zeta for metallic driveline modes")
     tyre_ratio: float = _nonneg("zeta for tyre-dominated modes")
     tyre_energy_fraction: float = _unit("modal strain-energy share in tyres that makes a mode tyre-dominated")
+    element_min_ratio: float = _unit(
+        "lower bound of every element damper, as a fraction of the critical damping of the element "
+        "against the reduced inertia of its two ends (0 = the least-squares fit alone)")
 
 
 @dataclass(frozen=True)

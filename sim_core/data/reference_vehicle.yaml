@@ -32,13 +32,13 @@ clutch:
   mu_static: 0.32                # static above kinetic by ~0.05 (organic facings)
   mu_kinetic: 0.27               # the study's nominal
   mu_kinetic_gradient_s_per_m: 0.0  # constant mu_k nominal; studies use +-0.005 s/m
-  max_clamp_load_n: 4618         # CAL: sets the peak driveshaft torques with the engine torque (docs/calibration.md); static capacity 288 N m = 1.44 x the engine's 200 N m, kinetic 243 N m
+  max_clamp_load_n: 4621         # CAL: sets the peak driveshaft torques with the engine torque (docs/calibration.md); static capacity 288 N m = 1.44 x the engine's 200 N m, kinetic 243 N m
   stick_window_rad_s: 0.01       # Karnopp window of the study
   slip_torque_law: engine_limited  # the study's law: while slipping, the engine torque at the driver's throttle, up to the kinetic capacity (docs/calibration.md)
   release:
     pedal_points: [0.0, 0.15, 0.35, 0.55, 0.70, 1.0]          # 0 = pedal up
     clamp_fraction_points: [1.0, 1.0, 0.75, 0.20, 0.0, 0.0]  # bite point near 0.6 of travel, free play at both ends
-    rate_limit_n_per_s: 46180    # foot off the pedal: 0 -> full clamp load in 0.1 s (the study's nominal ramp)
+    rate_limit_n_per_s: 46210    # foot off the pedal: 0 -> full clamp load in 0.1 s (the study's nominal ramp)
 
 damper:
   drive_stage_stiffness_nm_per_deg: [0.3, 28.5]  # idle rattle stage, then the main drive stage (guidance 10-30 N m/deg)
@@ -49,7 +49,7 @@ damper:
   linearise_stage: 1                             # drive stage for the linear model
 
 gearbox:
-  input_shaft_inertia_kg_m2: 0.03457 # CAL: sets the 3rd mode to 5.24 Hz; input shaft + first pinion + every constant-mesh idler reflected to the input
+  input_shaft_inertia_kg_m2: 0.03458 # CAL: sets the 3rd mode to 5.24 Hz; input shaft + first pinion + every constant-mesh idler reflected to the input
   first_gear_ratio: 3.58            # Ford/Getrag-Ford 6-speed manual (spec)
   reverse_gear_ratio: 3.62          # typical reverse of the same family
   mesh_stiffness_nm_per_rad: 150000 # ~4e8 N/m tooth-pair stiffness on a ~19 mm pinion base radius
@@ -80,7 +80,7 @@ right:
   spline_stiffness_nm_per_rad: 200000   # same side-gear spline as LH
   spline_half_backlash_deg: 0.15        # same as LH
   inboard_joint_inertia_kg_m2: 0.003    # same joint as LH
-  halfshaft_stiffness_nm_per_rad: 7739  # CAL: longer RH shaft (intermediate-shaft layout); sets the RH peak
+  halfshaft_stiffness_nm_per_rad: 7742  # CAL: longer RH shaft (intermediate-shaft layout); sets the RH peak
   hub_inertia_kg_m2: 0.60               # same corner as LH
   tyre_stiffness_nm_per_rad: 15000      # same tyre as LH
   tyre_belt_inertia_kg_m2: 0.50         # same tyre as LH
@@ -100,3 +100,4 @@ damping:
   driveline_ratio: 0.03         # metallic driveline modes (study)
   tyre_ratio: 0.125             # tyre-dominated modes (study)
   tyre_energy_fraction: 0.3     # CAL: a mode is tyre-dominated when the tyres hold >= 30 % of its strain energy (the shuffle modes: 31-34 %)
+  element_min_ratio: 0.03       # no metallic contact is undamped: each element at least the driveline ratio of its own critical damping (the fit alone left the gear meshes at 0)
