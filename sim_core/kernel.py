@@ -175,6 +175,13 @@ def damper_torque(d, p):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def governor_demand(w1, gov_int, p):
+    """Throttle the speed governor (PI on engine speed) asks for, 0..1."""
+    u_gov = p[SC_GOV_KP] * (p[SC_GOV_W] - w1) + gov_int
+    return min(max(u_gov, 0.0), 1.0)
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def engine_torque(w1, throttle, gov_int, p):
     """Engine torque on J1, the effective throttle after the governors, the speed
     governor's demand, and the torque at the driver's demand.
@@ -186,8 +193,7 @@ def engine_torque(w1, throttle, gov_int, p):
     _, o_fl, _ = _tables(p)
     t_full = interp(w1, p, o_fl, int(p[SC_N_FL]))
     t_fric = (p[SC_FRIC0] + p[SC_FRIC1] * abs(w1)) * _sat(w1)
-    u_gov = p[SC_GOV_KP] * (p[SC_GOV_W] - w1) + gov_int
-    u_gov = min(max(u_gov, 0.0), 1.0)
+    u_gov = governor_demand(w1, gov_int, p)
     u_idle = p[SC_IDLE_KP] * (p[SC_IDLE_W] - w1) + p[SC_IDLE_FF]
     u_idle = min(max(u_idle, 0.0), 1.0)
     u = max(min(throttle, u_gov), u_idle)
@@ -214,14 +220,22 @@ def kinetic_mu(slip, p):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def governor_rate(w1, gov_int, throttle, u_gov, p):
-    """d/dt of the speed governor's integral, with conditional integration (anti-windup)."""
+def governor_integrates(w1, gov_int, throttle, u_gov, p):
+    """Conditional integration (anti-windup): the integral stops while its push is clamped."""
     err = p[SC_GOV_W] - w1
     if err > 0.0 and (gov_int >= 1.0 or u_gov >= 1.0 or throttle < u_gov):
-        return 0.0
+        return False
     if err < 0.0 and (gov_int <= 0.0 or u_gov <= 0.0):
-        return 0.0
-    return p[SC_GOV_KI] * err
+        return False
+    return True
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def governor_rate(w1, gov_int, throttle, u_gov, p):
+    """d/dt of the speed governor's integral [1/s]."""
+    if governor_integrates(w1, gov_int, throttle, u_gov, p):
+        return p[SC_GOV_KI] * (p[SC_GOV_W] - w1)
+    return 0.0
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
