@@ -1,7 +1,8 @@
-"""sim_core's sub-commands of `driveline`: simulate, modes, study, validate."""
+"""sim_core's sub-commands of `driveline`: simulate, modes, study, validate, sweep, durability."""
 from __future__ import annotations
 
 import argparse
+import sys
 
 from .cli import CommandError, add_params_options, out_dir, params_from_args, print_json
 
@@ -41,6 +42,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_validate)
 
+    p = sub.add_parser("sweep", help="a parametric sweep from a YAML spec (grid, Monte Carlo, Sobol, Morris) on Dask")
+    add_params_options(p)
+    p.add_argument("spec", help="sweep spec (YAML), e.g. examples/sweep_clutch_spread.yaml; see docs/sweeps.md")
+    p.add_argument("--scheduler", metavar="ADDRESS",
+                   help="run on an existing Dask cluster, e.g. tcp://127.0.0.1:8786 (default: a local cluster)")
+    p.add_argument("--workers", type=int, metavar="N", help="local cluster worker processes (default: all cores)")
+    p.add_argument("--out", metavar="DIR", help="results directory (default: out/sweep_NAME)")
+    p.add_argument("--resume", action="store_true", help="continue the sweep already in --out (runs only missing rows)")
+    p.add_argument("--chunk-size", type=int, metavar="N", help="variants per Dask task (default: automatic, at most 8)")
+    p.add_argument("--timeout", type=float, default=30.0, metavar="S",
+                   help="seconds to wait for the scheduler and its first worker (default 30)")
+    p.add_argument("--no-plots", action="store_true", help="write no PNG plots")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("durability", help="fatigue over a vehicle life: a duty cycle of events summed by Miner's rule")
+    add_params_options(p)
+    p.add_argument("duty", help="duty cycle (YAML), e.g. examples/duty_cycle_240000km.yaml; see docs/sweeps.md")
+    p.add_argument("--out", metavar="DIR", help="write the load-spectrum and damage-share plot here")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_durability)
+
 
 def _emit(args: argparse.Namespace, payload: dict, text: str, files: list[str]) -> int:
     """Print a command's result: JSON (with the files written) or text."""
@@ -78,11 +101,17 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         files.append(str(history.write_csv(d / f"{scenario.name}_history.csv")))
         files += [str(f) for f in plot_history(history, d, scenario.name)]
         files.append(str(plot_modes(modes(params), d)))
+    from .durability import durability_dict, durability_text
+    from .sweep.evaluate import clutch_slip_energy_j
+
+    summary["clutch_slip_energy_j"] = clutch_slip_energy_j(history)
+    summary["durability"] = durability_dict(history)
     summary["scenario"] = scenario.name
     summary["targets"] = [c.as_dict() for c in checks]
     text = [f"scenario: {scenario.name} ({scenario.gear} gear, {scenario.duration_s:g} s, "
             f"engine held at {scenario.engine_speed_rpm:g} r/min, clamp ramp {scenario.clamp_ramp_s:g} s)",
-            f"parameters: {params.name} ({params.source})\n", peak_table_text(history)]
+            f"parameters: {params.name} ({params.source})\n", peak_table_text(history),
+            f"clutch slip energy: {summary['clutch_slip_energy_j'] / 1e3:.1f} kJ\n", durability_text(history)]
     if checks:
         text += ["\npaper vs this model (nominal snap-start targets)\n", targets_table_text(checks)]
     return _emit(args, summary, "\n".join(text), files)
@@ -154,3 +183,95 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
         files.append(str(plot_validation(history, measured, result, d)))
     return _emit(args, result.as_dict(), report_text(result), files)
+
+
+# -- sweep -----------------------------------------------------------------------------
+def cmd_sweep(args: argparse.Namespace) -> int:
+    import signal
+
+    from .params import parse_override
+    from .sweep import load_spec
+    from .sweep import report as R
+    from .sweep.run import SweepError, SweepInterrupted, run_sweep
+    from .sweep.store import StoreError
+
+    overrides = dict(parse_override(s) for s in args.set or [])
+    spec = load_spec(args.spec, extra_overrides=overrides, params_file=args.params)
+    if args.workers is not None and args.workers < 1:
+        raise CommandError("--workers must be >= 1")
+    if args.chunk_size is not None and args.chunk_size < 1:
+        raise CommandError("--chunk-size must be >= 1")
+    if args.scheduler and args.workers:
+        raise CommandError("--workers sizes the local cluster; an existing cluster (--scheduler) has its own")
+    out = args.out or f"out/sweep_{spec.name}"
+
+    def on_term(signum, frame):  # a terminated sweep stops like Ctrl-C: cluster closed, rows kept
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    try:
+        outcome = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
+                            chunk_size=args.chunk_size, progress=not args.json, extra_overrides=overrides,
+                            connect_timeout_s=args.timeout)
+    except SweepInterrupted as exc:
+        print(f"driveline sweep: {exc}", file=sys.stderr)
+        return 130
+    except (SweepError, StoreError) as exc:
+        raise CommandError(str(exc)) from None
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    data = R.load(out)
+    summ = R.summary(data)
+    sens = R.sensitivity(data)
+    files = [str(outcome.out_dir / "results.parquet")] if outcome.complete else []
+    if not args.no_plots and len(data.variant):
+        files += [str(f) for f in R.write_plots(data, sens, outcome.out_dir)]
+    payload = {"sweep": spec.name, "spec": spec.source, "model": spec.model, "integrator": spec.integrator,
+               "method": spec.design.method, "inputs": {p.key: p.describe() for p in spec.parameters},
+               "outputs": list(spec.outputs), **outcome.as_dict(), "rows": len(data.variant),
+               "failed_variants": [{"variant": v, "error": e} for v, e in data.errors],
+               "summary": summ, "sensitivity": sens}
+    text = _sweep_text(spec, outcome, data, summ, sens)
+    rc = _emit(args, payload, text, files)
+    if not outcome.complete:
+        print(f"driveline sweep: {len(outcome.failed_chunks)} chunks could not run "
+              f"({'; '.join(outcome.failed_chunks[:3])}); --resume retries them", file=sys.stderr)
+        return 1
+    return rc
+
+
+def _sweep_text(spec, outcome, data, summ, sens) -> str:
+    from .sweep import report as R
+
+    where = "local cluster" if outcome.scheduler == "local" else f"scheduler {outcome.scheduler}"
+    scen = "" if spec.model != "driveline" else f", scenario {spec.load_scenario().name} " \
+        f"({spec.load_scenario().duration_s:g} s)"
+    lines = [f"sweep {spec.name}: {spec.design.method} design, {len(spec.parameters)} inputs, {outcome.size} variants, "
+             f"model {spec.model} ({spec.integrator}){scen}"]
+    lines += [f"  {p.key}: {p.describe()}" for p in spec.parameters]
+    if outcome.ran:
+        lines.append(f"ran {outcome.ran} variants on {outcome.workers} workers ({where}) in {outcome.run_wall_s:.1f} s "
+                     f"({outcome.variants_per_s:.2f} variants/s, chunks of {outcome.chunk_size}); "
+                     f"{outcome.wall_s:.1f} s with the cluster's start")
+    if outcome.done_before:
+        lines.append(f"resumed: {outcome.done_before} rows were already in {outcome.out_dir}")
+    lines.append(f"rows: {len(data.variant)} of {outcome.size} in {outcome.out_dir}")
+    if data.errors:
+        lines.append(f"{len(data.errors)} variants failed to simulate (their outputs are NaN), e.g. "
+                     f"#{data.errors[0][0]}: {data.errors[0][1][:160]}")
+    lines += ["", R.summary_text(data, summ)]
+    if sens is not None:
+        lines += ["", R.sensitivity_text(data, sens)]
+    return "\n".join(lines)
+
+
+# -- durability --------------------------------------------------------------------------
+def cmd_durability(args: argparse.Namespace) -> int:
+    from .durability import duty_text, evaluate_duty_cycle, load_duty_cycle, plot_duty
+
+    params = params_from_args(args)
+    duty = load_duty_cycle(args.duty)
+    res = evaluate_duty_cycle(duty, params)
+    d = out_dir(args)
+    files = [str(plot_duty(res, d))] if d is not None else []
+    return _emit(args, res.as_dict(), duty_text(res), files)

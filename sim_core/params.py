@@ -168,6 +168,20 @@ class DampingParams:
 
 
 @dataclass(frozen=True)
+class DurabilityParams:
+    """Fatigue evaluation of torque histories (rainflow counts, Basquin S-N curve, Miner's
+    rule). Post-processing only: the simulation never reads it."""
+
+    wohler_exponent: float = _positive("Basquin slope m of the S-N curve: N = N_ref (T_ref / T)^m")
+    reference_cycles: float = _positive("cycle count N_ref at which the damage-equivalent torque is stated")
+
+
+# Sections that do not change the simulated dynamics (parameter-set identities that stand
+# for the dynamics, e.g. a bag's parameter hash, leave them out).
+POST_PROCESSING_SECTIONS = ("durability",)
+
+
+@dataclass(frozen=True)
 class VehicleModel:
     """The whole parameter set."""
 
@@ -181,6 +195,8 @@ class VehicleModel:
     right: SideParams = None  # type: ignore[assignment]
     vehicle: VehicleParams = None  # type: ignore[assignment]
     damping: DampingParams = None  # type: ignore[assignment]
+    # optional in a file: absent = the reference vehicle's section (files made before it existed)
+    durability: DurabilityParams = field(default=None, metadata={"optional_section": True})  # type: ignore[assignment]
     source: str = field(default="<memory>", compare=False, metadata={"internal": True})
 
     # -- derived quantities -------------------------------------------------------
@@ -225,6 +241,7 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | N
         raise ParameterError(f"{p}: not valid {'TOML' if p.suffix == '.toml' else 'YAML'}: {exc}") from None
     if not isinstance(raw, dict):
         raise ParameterError(f"{p}: top level must be a mapping of sections")
+    raw = dict(_with_optional_sections(raw))
     for key, value in (overrides or {}).items():
         _set_dotted(raw, key, value, str(p))
     return from_dict(raw, source=str(p))
@@ -270,10 +287,29 @@ def to_dict(obj: Any) -> dict:
     return copy.deepcopy(out)
 
 
+def dynamics_dict(params: VehicleModel) -> dict:
+    """The parameters that set the simulated dynamics: :func:`to_dict` without the
+    post-processing sections."""
+    return {k: v for k, v in to_dict(params).items() if k not in POST_PROCESSING_SECTIONS}
+
+
 def from_dict(raw: Mapping[str, Any], source: str = "<memory>") -> VehicleModel:
+    raw = _with_optional_sections(raw)
     model = _build(VehicleModel, raw, "", source)
     _check_relations(model, source)
     return dataclasses.replace(model, source=source)
+
+
+def _with_optional_sections(raw: Mapping[str, Any]) -> Mapping[str, Any]:
+    """Fill an absent optional section from the reference vehicle file."""
+    if not isinstance(raw, Mapping):
+        return raw
+    missing = [f.name for f in dataclasses.fields(VehicleModel)
+               if f.metadata.get("optional_section") and f.name not in raw]
+    if not missing:
+        return raw
+    reference = yaml.safe_load(reference_vehicle_path().read_text())
+    return {**raw, **{name: copy.deepcopy(reference[name]) for name in missing}}
 
 
 def _build(cls: type, raw: Any, prefix: str, source: str) -> Any:

@@ -79,9 +79,10 @@ REFERENCE = {
 
 # -- parameters and provenance ----------------------------------------------------------------
 def params_sha256(params) -> str:
-    from sim_core.params import to_dict
+    # the dynamics only: post-processing sections (durability) do not change a replay
+    from sim_core.params import dynamics_dict
 
-    text = json.dumps(to_dict(params), sort_keys=True, separators=(",", ":"))
+    text = json.dumps(dynamics_dict(params), sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
 

@@ -100,3 +100,9 @@ damping:
   driveline_ratio: 0.03         # metallic driveline modes (study)
   tyre_ratio: 0.125             # tyre-dominated modes (study)
   tyre_energy_fraction: 0.3     # CAL: a mode is tyre-dominated when the tyres hold >= 30 % of its strain energy (the shuffle modes: 31-34 %)
+
+# Fatigue evaluation (post-processing: rainflow counts of each shaft and gear torque, Basquin
+# S-N curve, Miner's rule; docs/sweeps.md). It does not change the simulation.
+durability:
+  wohler_exponent: 8.0          # FKM guideline, non-welded steel components in shear (the half-shafts' torsion): k_tau = 8 (normal stress k = 5); one slope for every element keeps results comparable
+  reference_cycles: 1000000     # FKM knee-point cycle count N_D = 1e6 of steel: the damage-equivalent torque is the constant-amplitude range that does the same damage in 1e6 cycles

@@ -1,0 +1,179 @@
+"""Evaluating variants: the one place a sweep simulates.
+
+:func:`run_variants` takes a chunk of ready cases (parameter set + scenario each) and
+returns one row of outputs per case. Today it loops over ``sim_core.batch.simulate``
+with the RK4 integrator; a faster integrator or a batched kernel that runs a whole chunk
+in one compiled call plugs in here, behind the spec's ``integrator`` field, and nothing
+else in the sweep changes. :func:`evaluate_chunk` is what a Dask worker runs.
+"""
+from __future__ import annotations
+
+import math
+import os
+import socket
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from ..durability import DURABILITY_ELEMENTS, history_durability
+from ..history import PEAK_ROWS
+from ..params import ParameterError, VehicleModel
+from ..scenario import Scenario
+
+FREQUENCY_ELEMENTS = ("driveshaft_lh", "driveshaft_rh")
+DURABILITY_FIGURES = ("cycles", "max_range_nm", "det_range_nm")
+
+
+def driveline_output_names() -> list[str]:
+    """Every output a driveline sweep can collect: the numeric leaves of
+    ``driveline simulate --json`` (dotted), e.g. peak_torque_nm.driveshaft_lh."""
+    names = [f"peak_torque_nm.{r}" for r in PEAK_ROWS] + [f"peak_time_s.{r}" for r in PEAK_ROWS]
+    names += ["wheel_speed_final_rad_s.lh", "wheel_speed_final_rad_s.rh", "engine_speed_final_rpm",
+              "clutch_lockup_time_s", "clutch_breakaways_after_lockup", "clutch_slip_energy_j"]
+    names += [f"dominant_frequency_hz.{e}" for e in FREQUENCY_ELEMENTS]
+    names += [f"fft_dominant_frequency_hz.{e}" for e in FREQUENCY_ELEMENTS]
+    names += [f"durability.{e}.{k}" for e in DURABILITY_ELEMENTS for k in DURABILITY_FIGURES]
+    return names
+
+
+def collect_outputs(h, names: Sequence[str]) -> dict[str, float]:
+    """The requested outputs of one run (only what is asked for is computed: the
+    frequencies and rainflow counts cost more than the peaks)."""
+    out: dict[str, float] = {}
+    wanted_elements = sorted({n.split(".")[1] for n in names if n.startswith("durability.")})
+    dur = history_durability(h, elements=wanted_elements) if wanted_elements else {}
+    for n in names:
+        head, _, tail = n.partition(".")
+        if head == "peak_torque_nm":
+            v = h.peak(tail).torque_nm
+        elif head == "peak_time_s":
+            v = h.peak(tail).time_s
+        elif head == "wheel_speed_final_rad_s":
+            v = h.wheel_speed_final_rad_s()[0 if tail == "lh" else 1]
+        elif n == "engine_speed_final_rpm":
+            v = float(h.speed("J1")[-1] * 60 / (2 * math.pi))
+        elif n == "clutch_lockup_time_s":
+            v = h.lockup_time_s if h.lockup_time_s is not None else math.nan
+        elif n == "clutch_breakaways_after_lockup":
+            v = h.breakaways
+        elif n == "clutch_slip_energy_j":
+            v = clutch_slip_energy_j(h)
+        elif head == "dominant_frequency_hz":
+            v = h.ringing_frequency_hz(tail)
+        elif head == "fft_dominant_frequency_hz":
+            v = h.dominant_frequency_hz(tail)
+        elif head == "durability":
+            element, figure = tail.split(".")
+            v = dur[element].scalars()[figure]
+        else:  # the spec checked every name against driveline_output_names()
+            raise KeyError(n)
+        out[n] = float(v)
+    return out
+
+
+def clutch_slip_energy_j(h) -> float:
+    """Heat the clutch facings take during the run (friction work while slipping)."""
+    e = h.channel("energy_clutch_slip_j")
+    return float(e[-1] - e[0])
+
+
+@dataclass(frozen=True)
+class Case:
+    """One variant, ready to simulate."""
+
+    index: int
+    params: VehicleModel
+    scenario: Scenario
+
+
+def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str = "rk4") -> list[dict[str, Any]]:
+    """Simulate every case and collect its outputs: one row per case, in order.
+
+    A case whose simulation fails (diverged, invalid) gives a row with NaN outputs and
+    the reason in ``error``; the rest of the chunk goes on."""
+    from ..batch import simulate
+    from ..simulator import SimulationDiverged
+
+    if integrator != "rk4":
+        raise ValueError(f"integrator {integrator!r} is not available (only rk4)")
+    rows = []
+    for case in cases:
+        t0 = time.perf_counter()
+        try:
+            h = simulate(case.scenario, case.params)
+            row: dict[str, Any] = collect_outputs(h, outputs)
+            row["error"] = None
+        except (SimulationDiverged, ParameterError, ValueError) as exc:
+            row = {o: math.nan for o in outputs}
+            row["error"] = f"{type(exc).__name__}: {exc}"
+        row["variant"] = case.index
+        row["wall_s"] = time.perf_counter() - t0
+        rows.append(row)
+    return rows
+
+
+@dataclass(frozen=True)
+class Job:
+    """What every chunk of one sweep shares (shipped with each chunk, so a chunk can be
+    re-run on any worker after another one died)."""
+
+    model: str
+    outputs: tuple[str, ...]
+    integrator: str = "rk4"
+    base_params: VehicleModel | None = None
+    scenario: Scenario | None = None
+
+
+SCENARIO_PREFIX = "scenario."
+
+
+@dataclass(frozen=True)
+class Chunk:
+    job: Job
+    variants: tuple[tuple[int, dict[str, Any]], ...]  # (variant index, swept values)
+
+
+def evaluate_chunk(chunk: Chunk) -> list[dict[str, Any]]:
+    """Run one chunk of variants (on a Dask worker): rows with variant, inputs, outputs,
+    error, wall_s and worker."""
+    job = chunk.job
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    if job.model == "ishigami":
+        from .models import evaluate_ishigami
+
+        t0 = time.perf_counter()
+        ys = evaluate_ishigami([v for _, v in chunk.variants])
+        per = (time.perf_counter() - t0) / max(len(ys), 1)
+        rows = [{**values, **y, "variant": i, "error": None, "wall_s": per}
+                for (i, values), y in zip(chunk.variants, ys)]
+    else:
+        cases, rows_by_index = [], {}
+        for i, values in chunk.variants:
+            scen = {k[len(SCENARIO_PREFIX):]: float(v) for k, v in values.items() if k.startswith(SCENARIO_PREFIX)}
+            over = {k: v for k, v in values.items() if not k.startswith(SCENARIO_PREFIX)}
+            try:
+                params = job.base_params.replace(over) if over else job.base_params
+                scenario = job.scenario.replace(**scen) if scen else job.scenario
+            except ParameterError as exc:  # e.g. mu_static drawn below mu_kinetic
+                rows_by_index[i] = {**{o: math.nan for o in job.outputs}, "variant": i,
+                                    "error": f"ParameterError: {exc}", "wall_s": 0.0}
+                continue
+            cases.append(Case(i, params, scenario))
+        for row in run_variants(cases, job.outputs, job.integrator):
+            rows_by_index[row["variant"]] = row
+        rows = []
+        for i, values in chunk.variants:
+            rows.append({**values, **rows_by_index[i]})
+    for r in rows:
+        r["worker"] = worker
+    return rows
+
+
+def warm_up() -> str:
+    """Load the compiled kernel on a worker before timing starts; returns sim_core's version."""
+    import sim_core
+    from ..batch import simulate
+    from ..scenario import load_scenario
+
+    simulate(load_scenario("snap_start").replace(duration_s=0.001))
+    return sim_core.__version__
