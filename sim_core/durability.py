@@ -357,7 +357,7 @@ def plot_duty(res: DutyResult, out_dir: str | Path) -> Path:
         if r.size == 0:
             continue
         order = np.argsort(r)[::-1]
-        ax[0].step(np.cumsum(n[order]), r[order], where="post", label=e)
+        ax[0].step(np.cumsum(n[order]), r[order], where="pre", label=e)  # range r[i] is exceeded cumsum[i] times
     ax[0].set_xscale("log")
     ax[0].set_xlabel("cumulative cycles in the life (range exceeded)")
     ax[0].set_ylabel("torque range [N m]")

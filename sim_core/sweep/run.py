@@ -27,6 +27,7 @@ from .spec import SweepSpec
 from .store import DirectoryLock, SweepStore
 
 NO_WORKER_TIMEOUT_S = 60.0  # give up (keeping every finished row) when a cluster has no worker this long
+MAX_SUBMISSIONS = 4  # a chunk lost with a dead worker is submitted again, this often at most
 CHUNK_CAP = {"driveline": 8, "ishigami": 4096}  # variants per task at most (auto chunking)
 
 
@@ -127,8 +128,15 @@ def _submit_and_store(client, store: SweepStore, chunks: list[Chunk], spec: Swee
     from tqdm import tqdm
 
     token = uuid.uuid4().hex[:8]
-    futures = {client.submit(evaluate_chunk, c, key=f"sweep-{spec.name}-{token}-{c.variants[0][0]}",
-                             retries=2, pure=False): c for c in chunks}
+    attempts: dict[int, int] = {}
+
+    def submit(c: Chunk):
+        first = c.variants[0][0]
+        attempts[first] = attempts.get(first, 0) + 1
+        return client.submit(evaluate_chunk, c, key=f"sweep-{spec.name}-{token}-{first}-{attempts[first]}",
+                             retries=2, pure=False)
+
+    futures = {submit(c): c for c in chunks}
     pending = set(futures)
     ran, failed = 0, []
     bar = tqdm(total=size, initial=done_before, unit="variant", desc=f"sweep {spec.name}", file=sys.stderr,
@@ -148,9 +156,14 @@ def _submit_and_store(client, store: SweepStore, chunks: list[Chunk], spec: Swee
                     store.write_rows(rows)
                     ran += len(rows)
                     bar.update(len(rows))
+                elif fut.status in ("lost", "cancelled") and attempts[first] < MAX_SUBMISSIONS:
+                    # its result sat on a worker that died before the driver fetched it: run it again
+                    again = submit(chunk)
+                    futures[again] = chunk
+                    pending.add(again)
                 else:
-                    exc = fut.exception()
-                    failed.append(f"variants {first}..{last}: {type(exc).__name__}: {str(exc)[:200]}")
+                    exc = fut.exception() if fut.status == "error" else None
+                    failed.append(f"variants {first}..{last}: {fut.status}: {type(exc).__name__}: {str(exc)[:200]}")
                 fut.release()
             if not done and pending:
                 if not client.scheduler_info().get("workers"):
@@ -191,7 +204,7 @@ def _version() -> str:
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 30.0) -> Iterator[Any]:
     """A Dask client: on the cluster at ``scheduler``, or on an embedded LocalCluster
-    (one single-threaded worker process per core, everything on 127.0.0.1, no dashboard)."""
+    (one single-threaded worker process per core, everything on 127.0.0.1)."""
     from distributed import Client, LocalCluster
 
     quiet = [logging.getLogger(n) for n in ("distributed", "tornado", "bokeh")]
@@ -212,8 +225,11 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 3
                 raise SweepError(f"no worker joined the scheduler at {scheduler} within {timeout_s:g} s") from None
         else:
             n = workers or os.cpu_count() or 1
+            # every listening socket on 127.0.0.1: the dashboards' HTTP servers too (with
+            # dashboard_address=None the scheduler's would still take 127.0.0.1:8787)
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+                                   dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
+                                   silence_logs=logging.ERROR)
             client = Client(cluster)
         try:
             yield client
