@@ -157,9 +157,10 @@ def durability_dict(h: "History", matrix: bool = True) -> dict:
     """The ``durability`` block of ``simulate --json``."""
     p = h.params.durability
     res = history_durability(h, p)
+    # elements sit beside the settings, so durability.ELEMENT.det_range_nm is also a sweep output's name
     return {"wohler_exponent": p.wohler_exponent, "reference_cycles": p.reference_cycles,
-            "method": "rainflow ASTM E1049-85 on the 0.1 ms torque history; DET = (sum n dT^m / N_ref)^(1/m), range",
-            "elements": {e: r.as_dict(matrix) for e, r in res.items()}}
+            "method": "rainflow ASTM E1049-85 of the recorded torque history; DET range = (sum n dT^m / N_ref)^(1/m)",
+            **{e: r.as_dict(matrix) for e, r in res.items()}}
 
 
 def durability_text(h: "History") -> str:

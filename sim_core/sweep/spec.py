@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from ..params import ParameterError, VehicleModel, load_params, to_dict
-from ..yaml_lines import YamlFile, check_keys, expect_mapping, expect_number
+from ..yaml_lines import InputFileError, YamlFile, check_keys, expect_mapping, expect_number
 
 METHODS = ("grid", "monte_carlo", "sobol", "morris")
 INTEGRATORS = ("rk4",)  # "fast" and the batched kernel plug in here (sweep/evaluate.py)
@@ -37,8 +37,8 @@ PARAM_KEYS = {"range", "points", "values", "distribution", "mean", "std", "mode"
 SCENARIO_PREFIX = "scenario."
 
 
-class SpecError(ParameterError):
-    """A sweep spec is wrong; the message starts with FILE:LINE."""
+# a wrong spec: the message starts with FILE:LINE (the same error as every hand-written YAML input)
+SpecError = InputFileError
 
 
 @dataclass(frozen=True)
