@@ -250,7 +250,7 @@ def _sweep_text(spec, outcome, data, summ, sens) -> str:
              f"model {spec.model} ({spec.integrator}){scen}"]
     lines += [f"  {p.key}: {p.describe()}" for p in spec.parameters]
     if outcome.ran:
-        lines.append(f"ran {outcome.ran} variants on {outcome.workers} workers ({where}) in {outcome.run_wall_s:.1f} s "
+        lines.append(f"ran {outcome.ran} variants on {outcome.workers} worker{'s' if outcome.workers != 1 else ''} ({where}) in {outcome.run_wall_s:.1f} s "
                      f"({outcome.variants_per_s:.2f} variants/s, chunks of {outcome.chunk_size}); "
                      f"{outcome.wall_s:.1f} s with the cluster's start")
     if outcome.done_before:

@@ -42,9 +42,9 @@ RANGE_MEAN_BINS = 20  # per axis of the range-mean matrix: enough to read a spec
 def turning_points(series: np.ndarray) -> np.ndarray:
     """The series reduced to its reversals (plus both ends), vectorised.
 
-    Rainflow counting only ever sees reversals; reducing a 50 000-sample history with
-    numpy first leaves the pure-Python counter a few thousand points. Same result as
-    counting the full series (tests/sweep/test_durability.py checks it)."""
+    Rainflow counting only ever sees reversals; reducing a 5 s half-shaft history
+    (50 000 samples, ~3000 reversals) with numpy first halves the pure-Python counter's
+    time. Same result as counting the full series (tests/sweep/test_durability.py)."""
     y = np.asarray(series, dtype=float)
     if y.size < 3:
         return y
