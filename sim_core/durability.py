@@ -330,7 +330,7 @@ def duty_text(res: DutyResult) -> str:
     out += [f"{r.event.label:<28} {r.event.scenario.name:<20} {r.event.count:>10,.0f}" for r in res.events]
     labels = [r.event.label for r in res.events]
     head = (f"{'element':<16} {'life cycles':>12} {'life DET [N m]':>15} "
-            + " ".join(f"{'share ' + lb[:14]:>20}" for lb in labels) + f" {'Miner D':>9}")
+            + " ".join(f"{'share ' + lb[:18]:>24}" for lb in labels) + f" {'Miner D':>9}")
     out += ["", "life DET = the fatigue strength (torque range at N_ref cycles) a part needs for D = 1",
             head, "-" * len(head)]
     for e in d.elements:
@@ -338,7 +338,7 @@ def duty_text(res: DutyResult) -> str:
         D = res.miner_damage(e)
         life_cycles = sum(r.event.count * r.per_event[e].cycles.total for r in res.events)
         out.append(f"{e:<16} {life_cycles:>12,.0f} {res.life_det_range_nm(e):>15.1f} "
-                   + " ".join(f"{s * 100:>19.1f}%" for s in shares)
+                   + " ".join(f"{s * 100:>23.1f}%" for s in shares)
                    + f" {('%.3g' % D) if D is not None else '-':>9}")
     return "\n".join(out)
 

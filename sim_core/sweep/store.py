@@ -88,6 +88,8 @@ class SweepStore:
             _write_atomic(existing, json.dumps(manifest, indent=2, default=str).encode())
             pq.write_table(_design_table(spec, design), root / "design.parquet")
         (root / "rows").mkdir(exist_ok=True)
+        for stale in (root / "rows").glob(".part-*.tmp"):  # a chunk being written when the driver died
+            stale.unlink(missing_ok=True)
         return cls(root, spec, design.size)
 
     # -- rows --------------------------------------------------------------------------------
