@@ -105,3 +105,17 @@ def test_an_existing_output_directory_is_never_overwritten(tmp_path, capsys):
     (out / "notes.txt").write_text("mine")
     assert main(["sweep", str(p), "--out", str(out)]) == 2
     assert "not empty" in capsys.readouterr().err and (out / "notes.txt").read_text() == "mine"
+
+
+def test_the_shipped_examples_load():
+    from pathlib import Path
+
+    from sim_core.durability import load_duty_cycle
+    from sim_core.sweep.design import build_design
+
+    root = Path(__file__).resolve().parents[2] / "examples"
+    s = load_spec(root / "sweep_clutch_spread.yaml")
+    assert s.design.method == "sobol" and build_design(s).size == 64 * (4 + 2)
+    assert "scenario.clamp_ramp_s" in s.input_names and s.load_scenario().duration_s == 2.0
+    d = load_duty_cycle(root / "duty_cycle_240000km.yaml")
+    assert d.life_km == 240000 and [e.count for e in d.events] == [240, 2400, 240000]
