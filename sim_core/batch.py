@@ -8,11 +8,11 @@ import numpy as np
 from .history import History
 from .params import VehicleModel, load_params
 from .scenario import Scenario
-from .simulator import STEP_S, InitialCondition, Simulator
+from .simulator import STEP_S, InitialCondition, Simulator, default_step_s
 
 
 def simulator_for(scenario: Scenario, params: VehicleModel | None = None, *,
-                  step_s: float = STEP_S, record: bool = True) -> Simulator:
+                  step_s: float | None = None, record: bool = True, integrator: str = "rk4") -> Simulator:
     """A Simulator set up at the scenario's start (pedal down, engine held)."""
     params = params if params is not None else load_params()
     initial = InitialCondition(
@@ -29,6 +29,7 @@ def simulator_for(scenario: Scenario, params: VehicleModel | None = None, *,
         clamp_rate_n_per_s=params.clutch.max_clamp_load_n / scenario.clamp_ramp_s,
         step_s=step_s,
         record_interval_s=scenario.record_interval_s if record else None,
+        integrator=integrator,
     )
 
 
@@ -52,8 +53,11 @@ def max_duration_s(record_interval_s: float = 1e-4, step_s: float = STEP_S) -> f
     return HISTORY_LIMIT_BYTES / (K.N_CH * 8) * every
 
 
-def simulate(scenario: Scenario, params: VehicleModel | None = None, *, step_s: float = STEP_S) -> History:
-    """Run a scenario to its end and return every recorded channel."""
+def simulate(scenario: Scenario, params: VehicleModel | None = None, *, step_s: float | None = None,
+             integrator: str = "rk4") -> History:
+    """Run a scenario to its end and return every recorded channel (``integrator`` "rk4", the
+    10 us reference, or "fast"; ``step_s`` None = that integrator's default step)."""
+    step_s = step_s if step_s is not None else default_step_s(integrator)
     need = history_bytes(scenario, step_s)
     if need > HISTORY_LIMIT_BYTES:
         from .params import ParameterError
@@ -63,7 +67,7 @@ def simulate(scenario: Scenario, params: VehicleModel | None = None, *, step_s: 
             f"needs {need / 1024**3:.3g} GiB of history in memory, more than the {HISTORY_LIMIT_BYTES / 1024**3:g} GiB "
             f"limit (at most {max_duration_s(scenario.record_interval_s, step_s):.0f} s at this record interval): "
             f"shorten --duration or raise the scenario's record_interval_s")
-    sim = simulator_for(scenario, params, step_s=step_s)
+    sim = simulator_for(scenario, params, step_s=step_s, integrator=integrator)
     sim.advance_to(scenario.pedal_release_s)
     sim.set_inputs(clutch_pedal=0.0)  # the foot slips off the pedal
     sim.advance_to(scenario.duration_s)

@@ -29,6 +29,24 @@ def add_params_options(p: argparse.ArgumentParser) -> None:
                    help="override one parameter, e.g. --set clutch.mu_kinetic=0.25 (repeatable)")
 
 
+def add_integrator_options(p: argparse.ArgumentParser) -> None:
+    """--integrator rk4|fast and --step S, shared by the commands that simulate."""
+    p.add_argument("--integrator", choices=("rk4", "fast"), default="rk4",
+                   help="rk4: fixed 10 us RK4, the study's reference (default); fast: the implicit "
+                        "energy-consistent integrator with adaptive sub-steps, >= 20x faster (docs/performance.md)")
+    p.add_argument("--step", type=float, metavar="S",
+                   help="step [s]: the RK4 step (default 1e-5), or the fast integrator's macro step, its "
+                        "output grid (default 5e-4)")
+
+
+def integration_from_args(args: argparse.Namespace) -> tuple[str, float | None]:
+    """(integrator, step_s or None for its default), validated."""
+    step = getattr(args, "step", None)
+    if step is not None and not (math.isfinite(step) and step > 0):
+        raise CommandError(f"--step must be a finite number > 0, got {step!r}")
+    return getattr(args, "integrator", "rk4"), step
+
+
 def params_from_args(args: argparse.Namespace) -> VehicleModel:
     overrides = dict(parse_override(s) for s in getattr(args, "set", []) or [])
     return load_params(getattr(args, "params", None), overrides)

@@ -2,13 +2,11 @@
 from __future__ import annotations
 
 import argparse
-<<<<<<< HEAD
 import math
-=======
 import sys
->>>>>>> issue13
 
-from .cli import CommandError, add_params_options, out_dir, params_from_args, print_json
+from .cli import (CommandError, add_integrator_options, add_params_options, integration_from_args, out_dir,
+                  params_from_args, print_json)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,6 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"override the scenario's duration; every channel is kept in memory, limit "
                         f"{HISTORY_LIMIT_BYTES / 1024**3:g} GiB: at most {max_duration_s():.0f} s at the built-in "
                         f"scenarios' 0.1 ms record interval (refused up front beyond)")
+    add_integrator_options(p)
     p.add_argument("--out", metavar="DIR", help="write PNG plots and the histories (CSV) here")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_simulate)
@@ -40,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"which family; {studies.CLUTCH_LAW} runs all five under both clutch slip-torque laws")
     p.add_argument("--out", metavar="DIR", help="write the overlay plot and table here")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: all cores)")
+    add_integrator_options(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_study)
 
@@ -47,6 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_params_options(p)
     p.add_argument("measured", help="CSV file with columns time_s, lh_nm, rh_nm (a header row is allowed)")
     p.add_argument("--scenario", default="snap_start")
+    add_integrator_options(p)
     p.add_argument("--out", metavar="DIR", help="write the comparison plot here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_validate)
@@ -98,7 +99,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if not (math.isfinite(args.duration) and args.duration > 0):
             raise CommandError("--duration must be a finite number > 0")
         scenario = scenario.replace(duration_s=args.duration)
-    history = simulate(scenario, params)
+    integrator, step = integration_from_args(args)
+    history = simulate(scenario, params, integrator=integrator, step_s=step)
     summary = history.summary()
     checks = targets(history) if scenario.name == "snap_start" else []
     d = out_dir(args)
@@ -118,7 +120,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     summary["scenario"] = scenario.name
     summary["targets"] = [c.as_dict() for c in checks]
     text = [f"scenario: {scenario.name} ({scenario.gear} gear, {scenario.duration_s:g} s, "
-            f"engine held at {scenario.engine_speed_rpm:g} r/min, clamp ramp {scenario.clamp_ramp_s:g} s)",
+            f"engine held at {scenario.engine_speed_rpm:g} r/min, clamp ramp {scenario.clamp_ramp_s:g} s); "
+            f"integrator {history.integrator}, step {history.step_s:g} s",
             f"parameters: {params.name} ({params.source})\n", peak_table_text(history),
             f"clutch slip energy: {summary['clutch_slip_energy_j'] / 1e3:.1f} kJ\n", durability_text(history)]
     if checks:
@@ -164,11 +167,13 @@ def cmd_study(args: argparse.Namespace) -> int:
     from . import studies
 
     params = params_from_args(args)
+    integrator, step = integration_from_args(args)
+    run = dict(jobs=args.jobs, progress=not args.json, integrator=integrator, step_s=step)
     if args.name == studies.CLUTCH_LAW:
-        result = studies.run_clutch_law(params, jobs=args.jobs, progress=not args.json)
+        result = studies.run_clutch_law(params, **run)
         write, text = studies.write_clutch_law_outputs, studies.clutch_law_text(result)
     else:
-        result = studies.run_study(args.name, params, jobs=args.jobs, progress=not args.json)
+        result = studies.run_study(args.name, params, **run)
         write, text = studies.write_outputs, studies.table_text(result)
     d = out_dir(args)
     files = [str(f) for f in write(result, d)] if d is not None else []
@@ -183,7 +188,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
     params = params_from_args(args)
     measured = load_measured(args.measured)
-    history = simulate(load_scenario(args.scenario), params)
+    integrator, step = integration_from_args(args)
+    history = simulate(load_scenario(args.scenario), params, integrator=integrator, step_s=step)
     result = compare(history, measured)
     d = out_dir(args)
     files = []

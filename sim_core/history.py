@@ -52,6 +52,7 @@ class History:
     step_s: float
     params: "VehicleModel"
     gear: str
+    integrator: str = "rk4"
 
     # -- raw access --------------------------------------------------------------------
     @property
@@ -138,6 +139,8 @@ class History:
         lh, rh = self.wheel_speed_final_rad_s()
         peaks = self.peak_table()
         return {
+            "integrator": self.integrator,
+            "step_s": self.step_s,
             "peak_torque_nm": {p.element: p.torque_nm for p in peaks},
             "peak_time_s": {p.element: p.time_s for p in peaks},
             "wheel_speed_final_rad_s": {"lh": lh, "rh": rh},

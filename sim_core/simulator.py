@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import implicit as I
 from . import kernel as K
 from .history import History
 from .layout import N_DOF, N_ELEM, SHAFT_L, SHAFT_R, TYRE_ELEMENTS, GEARS
@@ -25,6 +26,12 @@ from .params import VehicleModel, load_params
 from .plant import RPM, build_plant, steady_throttle
 
 STEP_S = 1e-5  # the reference fixed step (10 us), as the study
+FAST_STEP_S = 5e-4  # the fast integrator's macro step (its output grid); sub-steps adapt inside
+INTEGRATORS = ("rk4", "fast")
+
+
+def default_step_s(integrator: str) -> float:
+    return FAST_STEP_S if integrator == "fast" else STEP_S
 
 
 class SimulationDiverged(RuntimeError):
@@ -112,7 +119,13 @@ class Outputs:
 
 
 class Simulator:
-    """A driveline simulation that advances in chunks of fixed 10 us RK4 steps."""
+    """A driveline simulation that advances in chunks of steps in compiled code.
+
+    ``integrator="rk4"`` (the reference): fixed 10 us RK4 steps, as the study.
+    ``integrator="fast"``: :mod:`sim_core.implicit`, macro steps of ``step_s`` (default
+    0.5 ms, the output grid) with error-controlled implicit sub-steps inside; for batch
+    runs and sweeps (docs/performance.md).
+    """
 
     def __init__(
         self,
@@ -121,12 +134,16 @@ class Simulator:
         *,
         governor_speed_rpm: float | None = None,
         clamp_rate_n_per_s: float | None = None,
-        step_s: float = STEP_S,
+        step_s: float | None = None,
         record_interval_s: float | None = None,
+        integrator: str = "rk4",
     ) -> None:
         self.params = params if params is not None else load_params()
         self.initial = initial
-        self.step_s = float(step_s)
+        if integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
+        self.integrator = integrator
+        self.step_s = float(step_s) if step_s is not None else default_step_s(integrator)
         if not (self.step_s > 0 and math.isfinite(self.step_s)):
             raise ValueError("step_s must be > 0")
         self.governor_speed_rpm = governor_speed_rpm
@@ -165,6 +182,8 @@ class Simulator:
         self._peaks[:, 2] = np.inf
         self._chunks: list[np.ndarray] = []
         self._out = np.zeros((1, K.N_CH))
+        self._hist = np.zeros(I.N_HIST)  # the fast integrator's error control, carried between calls
+        self._work = np.zeros(I.N_STATS)
         self._run(0)  # fills the output row for t = 0
 
     @property
@@ -229,14 +248,23 @@ class Simulator:
         rec_rows = (n // self._rec_every + 2) if self._rec_every else 1
         rec = np.empty((rec_rows, K.N_CH))
         self._z[K.Z_NREC] = 0
-        done = K.advance(self._x, self._z, self._u, n, self._step, self.step_s, self._p, rec,
-                         self._rec_every, self._peaks, self._out)
+        if self.integrator == "fast":
+            done = I.advance(self._x, self._z, self._u, n, self._step, self.step_s, self._p, rec,
+                             self._rec_every, self._peaks, self._out, self._work, self._hist)
+        else:
+            done = K.advance(self._x, self._z, self._u, n, self._step, self.step_s, self._p, rec,
+                             self._rec_every, self._peaks, self._out)
         rows = int(self._z[K.Z_NREC])
         if self._rec_every and rows > 0:
             # keep the buffer itself when it is (nearly) full; copy only small tails
             self._chunks.append(rec[:rows] if rows >= rec.shape[0] - 2 else rec[:rows].copy())
         self._step += done
         if self.diverged:
+            if self.integrator == "fast":
+                raise SimulationDiverged(
+                    f"simulation diverged at t = {self.time_s:.6f} s: the fast integrator could not solve a "
+                    f"step even at {I.H_MIN_S * 1e6:g} us (an element stiffness or inertia far outside "
+                    f"the model's range?); try --integrator rk4 to see where it goes")
             raise SimulationDiverged(f"simulation diverged at t = {self.time_s:.6f} s (the state became "
                                      f"non-finite); {divergence_hint(self.params, self.initial.gear, self.step_s)}")
 
@@ -283,4 +311,14 @@ class Simulator:
             step_s=self.step_s,
             params=self.params,
             gear=self.initial.gear,
+            integrator=self.integrator,
         )
+
+    @property
+    def work(self) -> dict:
+        """What the integrator did so far: steps (rk4), or macro steps, sub-steps, Newton
+        passes and rejected sub-steps (fast)."""
+        if self.integrator != "fast":
+            return {"integrator": "rk4", "steps": self._step}
+        return {"integrator": "fast", "macro_steps": self._step, "substeps": int(self._work[I.ST_SUBSTEPS]),
+                "newton_passes": int(self._work[I.ST_NEWTON]), "rejected_substeps": int(self._work[I.ST_REJECTED])}

@@ -114,20 +114,23 @@ class StudyResult:
         return {"study": self.study.name, "title": self.study.title, "quantity": self.study.quantity, "rows": rows}
 
 
-def _run_variant(args: tuple[VehicleModel, Variant, str]) -> VariantResult:
+Work = tuple  # (parameters, variant, scenario name, integrator, step_s or None)
+
+
+def _run_variant(args: Work) -> VariantResult:
     from .batch import simulate
     from .scenario import load_scenario
 
-    params, variant, scenario_name = args
+    params, variant, scenario_name, integrator, step_s = args
     p = params.replace(variant.overrides) if variant.overrides else params
     sc = load_scenario(scenario_name).replace(record_interval_s=1e-3, **variant.scenario)
-    h = simulate(sc, p)
+    h = simulate(sc, p, integrator=integrator, step_s=step_s)
     lh, rh = h.peak("driveshaft_lh"), h.peak("driveshaft_rh")
     return VariantResult(variant, (lh.torque_nm, rh.torque_nm), (lh.time_s, rh.time_s), h.lockup_time_s,
                          h.t.copy(), h.torque("driveshaft_lh").copy(), h.torque("driveshaft_rh").copy())
 
 
-def _run_all(work: list[tuple[VehicleModel, Variant, str]], jobs: int | None, progress: bool,
+def _run_all(work: list[Work], jobs: int | None, progress: bool,
              desc: str) -> list[VariantResult]:
     """Run every (parameters, variant, scenario) item, in parallel worker processes."""
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(work)))
@@ -158,9 +161,9 @@ def _run_all(work: list[tuple[VehicleModel, Variant, str]], jobs: int | None, pr
 
 
 def run_study(name: str, params: VehicleModel, *, jobs: int | None = None, progress: bool = True,
-              scenario: str = "snap_start") -> StudyResult:
+              scenario: str = "snap_start", integrator: str = "rk4", step_s: float | None = None) -> StudyResult:
     study = get_study(name, params)
-    work = [(params, v, scenario) for v in study.variants]
+    work = [(params, v, scenario, integrator, step_s) for v in study.variants]
     return StudyResult(study, tuple(_run_all(work, jobs, progress, f"study {name}")))
 
 
@@ -181,7 +184,8 @@ class ClutchLawResult:
 
 
 def run_clutch_law(params: VehicleModel, *, jobs: int | None = None, progress: bool = True,
-                   scenario: str = "snap_start") -> ClutchLawResult:
+                   scenario: str = "snap_start", integrator: str = "rk4",
+                   step_s: float | None = None) -> ClutchLawResult:
     """Each of the five studies run under each slip-torque law (one worker pool for all)."""
     from .params import SLIP_TORQUE_LAWS
 
@@ -193,7 +197,7 @@ def run_clutch_law(params: VehicleModel, *, jobs: int | None = None, progress: b
         for name in STUDIES:
             study = get_study(name, params)
             plan.append((law, study))
-            work += [(p, v, scenario) for v in study.variants]
+            work += [(p, v, scenario, integrator, step_s) for v in study.variants]
     flat = iter(_run_all(work, jobs, progress, f"study {CLUTCH_LAW}"))
     by_law: dict[str, list[StudyResult]] = {law: [] for law in laws}
     for law, study in plan:
