@@ -1,93 +1,138 @@
 #!/usr/bin/env python3
-"""Benchmark of the sim_core integrator.
+"""Benchmark of the sim_core integrators, every figure measured in this one run.
 
-Measures, in one run on this machine:
-  * the nominal 5 s snap-start at the reference 10 us RK4 step, warm (compiled code
-    loaded), with histories recorded every 0.1 ms as `driveline simulate` does, and
-    without recording: wall time and real-time factor (simulated s / wall s);
-  * the same equations under scipy solve_ivp (DOP853, rtol = atol = 1e-9) with the
-    plain-numpy right-hand side of sim_core.reference, over a shorter window, as wall
-    time per simulated second; the ratio is the speed-up of the compiled RK4.
+  * the nominal 5 s snap-start at the reference 10 us RK4 step and with the fast
+    integrator (sim_core.implicit), warm, compiled code loaded: kernel only (no
+    histories) and as `simulate()` records them; the two run interleaved, and the
+    best of --repeat is kept for each (the machine is shared: the best run is the one
+    least disturbed); ``fast_speedup_vs_rk4`` is the ratio of the kernel-only times;
+  * ``fast_peak_error_pct``: the larger of the LH / RH peak-torque differences;
+  * the same equations under scipy solve_ivp (DOP853, rtol = atol = 1e-9, plain numpy),
+    per simulated second, against RK4;
+  * ``cold_start_s``: `driveline simulate --json` in a fresh process with the compiled
+    cache present (the first result a user waits for); ``cold_start_first_s`` is the
+    first such process of this run (it compiles if the cache was missing).
 Usage: bench/bench_sim.py [--repeat N] [--scipy-window S] [--json]
 """
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
+import os
+import subprocess
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 from sim_core import load_params, load_scenario, simulate  # noqa: E402
 from sim_core.batch import simulator_for  # noqa: E402
 from sim_core.reference import solve_reference  # noqa: E402
 
 
+def kernel_only(sc, params, integrator: str) -> tuple[float, dict]:
+    sim = simulator_for(sc, params, record=False, integrator=integrator)
+    sim.set_inputs(clutch_pedal=0.0)
+    t0 = time.perf_counter()
+    sim.advance_to(sc.duration_s)
+    return time.perf_counter() - t0, sim.work
+
+
+def with_histories(sc, params, integrator: str) -> float:
+    t0 = time.perf_counter()
+    simulate(sc, params, integrator=integrator)
+    return time.perf_counter() - t0
+
+
+def cold_start_s() -> float:
+    exe = Path(sys.executable).with_name("driveline")
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "sim_core.cli"]
+    t0 = time.perf_counter()
+    subprocess.run(cmd + ["simulate", "--json"], check=True, stdout=subprocess.DEVNULL, cwd=ROOT,
+                   env={**os.environ, "PYTHONWARNINGS": "ignore"})
+    return time.perf_counter() - t0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeat", type=int, default=5, help="timed repeats (median reported)")
+    ap.add_argument("--repeat", type=int, default=7, help="timed repeats of each (best kept)")
     ap.add_argument("--scipy-window", type=float, default=0.05, metavar="S", help="simulated seconds for solve_ivp")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
 
     params = load_params()
     sc = load_scenario("snap_start")
-    simulate(sc.replace(duration_s=0.01), params)  # warm: load the compiled kernel
+    for integ in ("rk4", "fast"):  # warm: load the compiled kernels
+        simulate(sc.replace(duration_s=0.01), params, integrator=integ)
 
-    def batch() -> float:
-        t0 = time.perf_counter()
-        simulate(sc, params)
-        return time.perf_counter() - t0
+    best = {"rk4": float("inf"), "fast": float("inf"), "rk4_hist": float("inf"), "fast_hist": float("inf")}
+    work = {}
+    for _ in range(a.repeat):  # interleaved, so both see the same machine
+        for integ in ("rk4", "fast"):
+            t, work[integ] = kernel_only(sc, params, integ)
+            best[integ] = min(best[integ], t)
+            best[integ + "_hist"] = min(best[integ + "_hist"], with_histories(sc, params, integ))
 
-    def kernel_only() -> float:
-        sim = simulator_for(sc, params, record=False)
-        sim.set_inputs(clutch_pedal=0.0)
-        t0 = time.perf_counter()
-        sim.advance_to(sc.duration_s)
-        return time.perf_counter() - t0
-
-    walls = [batch() for _ in range(a.repeat)]
-    walls_nr = [kernel_only() for _ in range(a.repeat)]
-    wall = statistics.median(walls)
-    wall_nr = statistics.median(walls_nr)
-    steps = round(sc.duration_s / 1e-5)
+    ref = simulate(sc, params)
+    fast = simulate(sc, params, integrator="fast")
+    peak_err = max(abs(fast.peak(s).torque_nm / ref.peak(s).torque_nm - 1) * 100
+                   for s in ("driveshaft_lh", "driveshaft_rh"))
+    time_err_ms = max(abs(fast.peak(s).time_s - ref.peak(s).time_s) * 1e3 for s in ("driveshaft_lh", "driveshaft_rh"))
 
     t0 = time.perf_counter()
-    ref = solve_reference(params, sc, a.scipy_window)
-    scipy_wall = time.perf_counter() - t0
-    scipy_per_s = scipy_wall / a.scipy_window
-    rk4_per_s = wall / sc.duration_s
+    sol = solve_reference(params, sc, a.scipy_window)
+    scipy_per_s = (time.perf_counter() - t0) / a.scipy_window
 
+    cold_first = cold_start_s()
+    cold = min(cold_start_s() for _ in range(3))
+
+    steps = round(sc.duration_s / 1e-5)
     out = {
         "simulated_s": sc.duration_s,
-        "steps": steps,
-        "wall_s": wall,
-        "wall_s_all": walls,
-        "realtime_factor": sc.duration_s / wall,
-        "ns_per_step": wall / steps * 1e9,
-        "wall_s_no_recording": wall_nr,
-        "realtime_factor_no_recording": sc.duration_s / wall_nr,
+        "rk4_steps": steps,
+        "rk4_wall_s": best["rk4"],
+        "rk4_realtime_factor": sc.duration_s / best["rk4"],
+        "rk4_ns_per_step": best["rk4"] / steps * 1e9,
+        "rk4_wall_s_with_histories": best["rk4_hist"],
+        "fast_wall_s": best["fast"],
+        "fast_wall_s_with_histories": best["fast_hist"],
+        "fast_work": work["fast"],
+        "fast_speedup_vs_rk4": best["rk4"] / best["fast"],
+        "fast_speedup_vs_rk4_with_histories": best["rk4_hist"] / best["fast_hist"],
+        "fast_peak_error_pct": peak_err,
+        "fast_peak_time_error_ms": time_err_ms,
+        "fast_lockup_error_ms": abs(fast.lockup_time_s - ref.lockup_time_s) * 1e3,
+        "fast_energy_residual": fast.energy_balance()["relative_residual"],
         "scipy_window_s": a.scipy_window,
-        "scipy_wall_s": scipy_wall,
-        "scipy_rhs_evaluations": ref.nfev,
+        "scipy_rhs_evaluations": sol.nfev,
         "scipy_wall_per_simulated_s": scipy_per_s,
-        "speedup_vs_scipy": scipy_per_s / rk4_per_s,
-        "goal_realtime_factor": 100.0,
+        "rk4_speedup_vs_scipy": scipy_per_s / (best["rk4"] / sc.duration_s),
+        "cold_start_s": cold,
+        "cold_start_first_s": cold_first,
+        "repeat": a.repeat,
+        "load_average": os.getloadavg(),
+        "goals": {"fast_speedup_vs_rk4": 20.0, "fast_peak_error_pct": 0.5, "cold_start_s": 2.0},
     }
     if a.json:
         print(json.dumps(out))
         return 0
-    print(f"nominal snap-start, {sc.duration_s:g} s at 10 us RK4 ({steps} steps), median of {a.repeat}:")
-    print(f"  with 0.1 ms histories : {wall * 1e3:8.1f} ms wall  -> {out['realtime_factor']:6.1f} x real time "
-          f"({out['ns_per_step']:.0f} ns/step)")
-    print(f"  kernel only           : {wall_nr * 1e3:8.1f} ms wall  -> {out['realtime_factor_no_recording']:6.1f} x real time")
-    print(f"scipy solve_ivp DOP853 (rtol=atol=1e-9, numpy rhs), {a.scipy_window:g} s window: "
-          f"{scipy_wall:.2f} s wall, {ref.nfev} rhs calls -> {scipy_per_s:.1f} s wall per simulated s")
-    print(f"speed-up of the compiled RK4 over solve_ivp (same run): {out['speedup_vs_scipy']:.0f} x")
-    print(f"goal: >= 100 x real time -> {'met' if out['realtime_factor'] >= 100 else 'NOT met'}")
+    w = work["fast"]
+    print(f"nominal snap-start, {sc.duration_s:g} s, best of {a.repeat} interleaved runs "
+          f"(load average {out['load_average'][0]:.2f}):")
+    print(f"  RK4 10 us ({steps} steps)  : {best['rk4'] * 1e3:7.1f} ms kernel only ({out['rk4_ns_per_step']:.0f} ns/step), "
+          f"{best['rk4_hist'] * 1e3:7.1f} ms with 0.1 ms histories")
+    print(f"  fast ({w['macro_steps']} x 0.5 ms, {w['substeps']} sub-steps, {w['newton_passes']} Newton passes): "
+          f"{best['fast'] * 1e3:7.2f} ms kernel only, {best['fast_hist'] * 1e3:7.2f} ms with 0.5 ms histories")
+    print(f"  fast_speedup_vs_rk4 {out['fast_speedup_vs_rk4']:.1f} x (goal >= 20), with histories "
+          f"{out['fast_speedup_vs_rk4_with_histories']:.1f} x")
+    print(f"  fast vs RK4: peak {peak_err:.3f} % (goal <= 0.5 %), peak time {time_err_ms:.2f} ms, lock-up "
+          f"{out['fast_lockup_error_ms']:.2f} ms, energy residual {out['fast_energy_residual']:.1e}")
+    print(f"scipy solve_ivp DOP853 (rtol=atol=1e-9, numpy rhs): {scipy_per_s:.1f} s wall per simulated s "
+          f"-> RK4 is {out['rk4_speedup_vs_scipy']:.0f} x faster")
+    print(f"cold start (driveline simulate --json, cache present): {cold:.2f} s (goal <= 2 s); "
+          f"first process of this run {cold_first:.2f} s")
     return 0
 
 

@@ -179,15 +179,17 @@ def elastic_energy(params: "VehicleModel", gear: str, deflections: np.ndarray) -
 
 
 def damper_energy(params: "VehicleModel", d: float, table) -> float:
-    """Integral of the damper characteristic from 0 to d (exact for piecewise linear)."""
+    """Integral of the damper characteristic from 0 to d, exact (trapezoids between the
+    breakpoints of a piecewise-linear curve; the stop stiffness beyond its ends)."""
     xs, ts = table
     k_stop = params.damper.stop_stiffness_nm_per_rad
-    grid = np.linspace(0.0, d, 2001)
+    lo, hi = min(0.0, d), max(0.0, d)
+    grid = np.concatenate(([lo], xs[(xs > lo) & (xs < hi)], [hi]))
     tq = np.interp(grid, xs, ts)
-    hi, lo = grid > xs[-1], grid < xs[0]
-    tq[hi] = ts[-1] + k_stop * (grid[hi] - xs[-1])
-    tq[lo] = ts[0] + k_stop * (grid[lo] - xs[0])
-    return float(np.trapezoid(tq, grid))
+    tq = np.where(grid > xs[-1], ts[-1] + k_stop * (grid - xs[-1]), tq)
+    tq = np.where(grid < xs[0], ts[0] + k_stop * (grid - xs[0]), tq)
+    work = float(np.trapezoid(tq, grid))
+    return work if d >= 0.0 else -work
 
 
 def dominant_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, t1: float) -> float:

@@ -69,8 +69,8 @@ EB = K.EB
 MAX_NEWTON = 12
 E_TOL = 1e-7  # Newton tolerance: work of the residual torques over one step [J] (<< 1e-4 of a run's engine work)
 DEFAULT_THETA = 0.5
-DEFAULT_ATOL_NM = 0.5  # error control: local error of the half-shaft and tyre torques [N m] ...
-DEFAULT_RTOL = 1e-4  # ... plus this fraction of the element's spring torque
+DEFAULT_ATOL_NM = 5.0  # error control: local error of the half-shaft and tyre torques [N m] ...
+DEFAULT_RTOL = 1e-3  # ... plus this fraction of the element's spring torque
 # work counters (the ``stats`` array): sub-steps taken, Newton passes, sub-steps rejected
 ST_SUBSTEPS, ST_NEWTON, ST_REJECTED = range(3)
 N_STATS = 3
@@ -253,6 +253,7 @@ def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, s
     t_rdl = 0.0
     t_rdr = 0.0
     damp_work = 0.0
+    have_end = False  # end torques and damper work already taken (linear update)
     slope_e = slopes[0]
     slope_l = slopes[1]
     slope_r = slopes[2]
@@ -315,11 +316,12 @@ def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, s
             diag[PLATE] += diag[ENGINE]
             rhs[PLATE] += rhs[ENGINE]
             rhs[ENGINE] = 0.0
-        # converged when the residual torques would do negligible work over the step
+        # converged when the residual torques would do negligible work over the step, at
+        # the mean speed and at the speed change they would cause (so also at rest)
         work = 0.0
         for i in range(N_DOF):
-            work += abs(rhs[i] * (x[K.X_W + i] + v1[i]))
-        work *= 0.5 * h
+            work += abs(rhs[i]) * (0.5 * abs(x[K.X_W + i] + v1[i]) + abs(rhs[i]) / mh[i])
+        work *= h
         if not np.isfinite(work):
             return 1, 0.0
         if work < E_TOL:
@@ -349,16 +351,33 @@ def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, s
             # every element stayed on one linear piece: if the update keeps them there, the
             # forces are affine in v1 and the update solved the step exactly, the engine side
             # and road loads to their slopes. Take it, booked with those linearised forces.
+            # (the same loop prepares the end torques and the damper work, used if it holds)
+            damp_work = 0.0
             for e in range(N_ELEM):
                 a = EA[e]
                 b = EB[e]
                 r = p[K.P_ER + e]
-                d1 = d0[e] + 0.5 * h * (nu0[e] + v1[a] - r * v1[b])
+                nu1 = v1[a] - r * v1[b]
+                d1 = d0[e] + 0.5 * h * (nu0[e] + nu1)
                 if e == 0:
                     if not lo0 <= d1 <= hi0:
                         linear = False
-                elif p[K.P_EBL + e] > 0.0 and _region(d0[e], p[K.P_EBL + e]) != _region(d1, p[K.P_EBL + e]):
-                    linear = False
+                        break
+                    c = p[K.P_EC]
+                    elem_t[e] = t_d0 + kseg0 * (d1 - d0[0]) + c * nu1
+                else:
+                    bl = p[K.P_EBL + e]
+                    reg = _region(d1, bl)
+                    if bl > 0.0 and _region(d0[e], bl) != reg:
+                        linear = False
+                        break
+                    if reg == 1 and bl > 0.0:
+                        c = 0.0
+                        elem_t[e] = 0.0
+                    else:
+                        c = p[K.P_EC + e]
+                        elem_t[e] = p[K.P_EK + e] * (d1 - bl if reg == 2 else d1 + bl) + c * nu1
+                damp_work += c * (theta * nu1 + (1.0 - theta) * nu0[e]) * 0.5 * (nu0[e] + nu1)
             w1n = 0.5 * (w1_0 + v1[ENGINE])
             if slip_dir == 0.0 and not stuck and (w1n - 0.5 * (w2_0 + v1[PLATE])) * (w1_0 - w2_0) <= 0.0:
                 linear = False
@@ -368,7 +387,7 @@ def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, s
                 t_rdr += 0.5 * slope_r * delta[N_DOF - 1]
                 if gov_on:
                     gi1 = gi0 + h * p[K.SC_GOV_KI] * (p[K.SC_GOV_W] - w1n)
-                damp_work = -1.0  # book the dampers at the final speeds (below)
+                have_end = True
                 converged = True
                 break
     if not converged:
@@ -378,26 +397,17 @@ def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, s
         t_cl = t_eng - (v1[ENGINE] - w1_0) * mh[ENGINE]
         if abs(t_cl) > cap_s:
             return 2, t_cl
-    # the element torques at the end (the RK4 kernel's definition), for peaks and records;
-    # after a linear update also the damper work at the final speeds
-    book_dampers = damp_work < 0.0
-    if book_dampers:
-        damp_work = 0.0
-    for e in range(N_ELEM):
-        a = EA[e]
-        b = EB[e]
-        r = p[K.P_ER + e]
-        nu1 = v1[a] - r * v1[b]
-        d1 = d0[e] + 0.5 * h * (nu0[e] + nu1)
-        if e == 0:
-            elem_t[e] = K.damper_torque(d1, p) + p[K.P_EC] * nu1
-            c = p[K.P_EC]
-        else:
-            bl = p[K.P_EBL + e]
-            elem_t[e], _ = K._coupling(d1, nu1, p[K.P_EK + e], p[K.P_EC + e], bl)
-            c = p[K.P_EC + e] * (1.0 if bl <= 0.0 or _region(d0[e], bl) != 1 else 0.0)
-        if book_dampers:
-            damp_work += c * (theta * nu1 + (1.0 - theta) * nu0[e]) * 0.5 * (nu0[e] + nu1)
+    if not have_end:  # the element torques at the end (the RK4 kernel's definition)
+        for e in range(N_ELEM):
+            a = EA[e]
+            b = EB[e]
+            r = p[K.P_ER + e]
+            nu1 = v1[a] - r * v1[b]
+            d1 = d0[e] + 0.5 * h * (nu0[e] + nu1)
+            if e == 0:
+                elem_t[e] = K.damper_torque(d1, p) + p[K.P_EC] * nu1
+            else:
+                elem_t[e], _ = K._coupling(d1, nu1, p[K.P_EK + e], p[K.P_EC + e], p[K.P_EBL + e])
     # the new state; work and losses booked with the forces of the step
     for i in range(N_DOF):
         xn[K.X_PHI + i] = x[K.X_PHI + i] + 0.5 * h * (x[K.X_W + i] + v1[i])
@@ -431,9 +441,20 @@ H_H1 = 2 * N_DOF  # their sub-step sizes [s]
 H_H2 = H_H1 + 1
 H_VALID = H_H2 + 1  # how many of the two are valid (0..2)
 H_NEXT = H_VALID + 1  # sub-step size the error control suggests next [s] (0 = the macro step)
-N_HIST = H_NEXT + 1
+H_SLOPES = H_NEXT + 1  # Newton slopes of the externals (see _slopes) [3] ...
+H_SLOPE_AGE = H_SLOPES + 3  # ... macro steps since they were taken (-1 = never)
+H_SLOPE_STUCK = H_SLOPE_AGE + 1  # ... and the clutch state they were taken in
+N_HIST = H_SLOPE_STUCK + 1
+SLOPE_EVERY = 16  # macro steps between fresh slopes (a stale slope only costs Newton passes)
 H_MIN_S = 2e-6  # smallest sub-step [s]
 ERR_ELEMENTS = (7, 8, 9, 10)  # half-shafts and tyres, LH and RH (layout.ELEMENTS order)
+
+
+def new_hist() -> np.ndarray:
+    """The error-control state of a fresh run."""
+    hist = np.zeros(N_HIST)
+    hist[H_SLOPE_AGE] = -1.0
+    return hist
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -485,7 +506,17 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
     hs = hist[H_NEXT] if hist[H_NEXT] > 0.0 else h
     F = F0
     stuck = z[K.Z_STUCK] > 0.5
-    _slopes(x, h, throttle, _clamp_at(F0, target, rate, 0.5 * h), stuck, p, slopes)
+    age = hist[H_SLOPE_AGE]
+    if age < 0.0 or age >= SLOPE_EVERY or (hist[H_SLOPE_STUCK] > 0.5) != stuck or hist[H_VALID] < 1.0:
+        _slopes(x, h, throttle, _clamp_at(F0, target, rate, 0.5 * h), stuck, p, slopes)
+        for i in range(3):
+            hist[H_SLOPES + i] = slopes[i]
+        hist[H_SLOPE_AGE] = 0.0
+        hist[H_SLOPE_STUCK] = 1.0 if stuck else 0.0
+    else:
+        for i in range(3):
+            slopes[i] = hist[H_SLOPES + i]
+        hist[H_SLOPE_AGE] = age + 1.0
     while t < h * (1.0 - 1e-9):
         left = h - t
         if hs >= left * 0.999 or left - hs < 0.1 * hs:
@@ -566,7 +597,7 @@ def advance(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, stats
             atol_nm=DEFAULT_ATOL_NM, rtol=DEFAULT_RTOL, theta=DEFAULT_THETA):
     """Advance ``n_steps`` macro steps of size ``h``; same contract as :func:`kernel.advance`
     (inputs held, records every ``rec_every`` macro steps, peaks at every sub-step,
-    ``out_row`` = the final state). ``hist`` (N_HIST, zeros at the start of a run) carries
+    ``out_row`` = the final state). ``hist`` (:func:`new_hist` at the start of a run) carries
     the error control between calls; ``stats`` accumulates the work done (ST_* indices).
     Returns the number of macro steps taken (fewer only if the state diverged or a step
     could not be solved)."""

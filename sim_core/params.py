@@ -359,6 +359,8 @@ def _with_optional_sections(raw: Mapping[str, Any]) -> Mapping[str, Any]:
                if f.metadata.get("optional_section") and f.name not in raw]
     if not missing:
         return raw
+    import yaml  # the built-in file: trusted, plain YAML
+
     reference = yaml.safe_load(reference_vehicle_path().read_text())
     return {**raw, **{name: copy.deepcopy(reference[name]) for name in missing}}
 

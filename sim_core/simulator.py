@@ -182,7 +182,7 @@ class Simulator:
         self._peaks[:, 2] = np.inf
         self._chunks: list[np.ndarray] = []
         self._out = np.zeros((1, K.N_CH))
-        self._hist = np.zeros(I.N_HIST)  # the fast integrator's error control, carried between calls
+        self._hist = I.new_hist()  # the fast integrator's error control, carried between calls
         self._work = np.zeros(I.N_STATS)
         self._run(0)  # fills the output row for t = 0
 

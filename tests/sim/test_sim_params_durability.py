@@ -32,7 +32,7 @@ def test_a_present_section_is_checked_like_any_other(tmp_path):
     p.write_text(yaml.safe_dump(raw))
     with pytest.raises(ParameterError, match="missing key durability.reference_cycles"):
         load_params(p)
-    with pytest.raises(ParameterError, match="durability.wohler_exponent: must be > 0"):
+    with pytest.raises(ParameterError, match=r"--set durability.wohler_exponent=0: must be > 0"):
         load_params(None, {"durability.wohler_exponent": 0})
 
 
