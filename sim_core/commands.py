@@ -1,4 +1,4 @@
-"""sim_core's sub-commands of `driveline`: simulate, modes, study, validate."""
+"""sim_core's sub-commands of `driveline`: simulate, modes, study, validate, calibrate."""
 from __future__ import annotations
 
 import argparse
@@ -40,6 +40,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", metavar="DIR", help="write the comparison plot here")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_validate)
+
+    p = sub.add_parser("calibrate", help="fit named parameters to measured wheel torques (least squares), "
+                                         "with uncertainties and before/after plots")
+    add_params_options(p)
+    p.add_argument("measured", help="CSV file with columns time_s, lh_nm, rh_nm (as `validate` reads)")
+    p.add_argument("--fit", metavar="KEY[,KEY...]", action="append", required=True,
+                   help="dotted parameter keys to fit, e.g. left.tyre_stiffness_nm_per_rad (comma-separated or repeated)")
+    p.add_argument("--bounds", metavar="KEY=LO:HI", nargs="+", action="extend", default=[],
+                   help="search range of a fitted key (default: start / 4 .. start x 4; 0..1 for fractions)")
+    p.add_argument("--scenario", default="snap_start", help="the manoeuvre the measurement is of")
+    p.add_argument("--max-evaluations", type=int, default=200, metavar="N",
+                   help="simulations the fit may take before it is declared not converged")
+    p.add_argument("--out", metavar="DIR", default="out/calibrate",
+                   help="where the fitted parameter file and the plot go (default: out/calibrate)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_calibrate)
 
 
 def _emit(args: argparse.Namespace, payload: dict, text: str, files: list[str]) -> int:
@@ -154,3 +170,38 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
         files.append(str(plot_validation(history, measured, result, d)))
     return _emit(args, result.as_dict(), report_text(result), files)
+
+
+# -- calibrate -------------------------------------------------------------------------
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    import sys
+
+    from .calibration import FitError, TraceObjective, fit, parse_fit_keys, plot_fit, table_text, write_params
+    from .scenario import load_scenario
+    from .validation import load_measured
+
+    params = params_from_args(args)
+    measured = load_measured(args.measured)
+    scenario = load_scenario(args.scenario)
+    if args.max_evaluations < 1:
+        raise CommandError("--max-evaluations must be >= 1")
+    keys_in = [k.strip() for item in args.fit for k in item.split(",") if k.strip()]
+    progress = None if args.json else (lambda line: print(line, file=sys.stderr, flush=True))
+    try:
+        keys = parse_fit_keys(params, keys_in, args.bounds)
+        if progress:
+            progress(f"fitting {', '.join(k.key for k in keys)} to {measured.source} "
+                     f"({measured.time_s.size} samples), start: {params.source}")
+        result = fit(params, keys, TraceObjective(measured), scenario, max_evaluations=args.max_evaluations,
+                     progress=progress)
+    except FitError as exc:
+        raise CommandError(str(exc)) from None
+    d = out_dir(args)
+    assert d is not None
+    note = [f"fitted by `driveline calibrate {measured.source} --fit {','.join(keys_in)}` "
+            f"(scenario {scenario.name})", f"start: {params.source}"]
+    note += [f"{v.key}: {v.start:.6g} -> {v.value:.6g} +- {v.sigma:.3g}" for v in result.values]
+    files = [str(write_params(result, d / "fitted_params.yaml", "\n".join(note))),
+             str(plot_fit(result, measured, d))]
+    text = table_text(result) + f"\n\nuse the fitted set with: --params {files[0]}"
+    return _emit(args, result.as_dict(), text, files)

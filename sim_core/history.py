@@ -28,7 +28,9 @@ def channel_names() -> list[str]:
     names += ["clutch_torque_nm", "clutch_slip_rad_s", "clutch_capacity_kinetic_nm",
               "clutch_capacity_static_nm", "clutch_stuck", "clamp_load_n", "engine_torque_nm",
               "throttle_effective", "engine_torque_driver_nm", "energy_engine_j", "energy_clutch_slip_j",
-              "energy_damping_j", "energy_road_j"]
+              "energy_damping_j", "energy_road_j",
+              "vehicle_speed_lh_m_s", "vehicle_speed_rh_m_s", "tyre_force_lh_n", "tyre_force_rh_n",
+              "slip_ratio_lh", "slip_ratio_rh", "wheel_load_lh_n", "wheel_load_rh_n", "energy_tyre_contact_j"]
     assert len(names) == K.N_CH
     return names
 
@@ -106,8 +108,13 @@ class History:
         x_end = self.data[-1]
         x0 = self.data[0]
         from .linear import inertias
-        J = inertias(self.params)
-        ke = lambda row: 0.5 * float(np.sum(J * row[K.CH_W:K.CH_W + N_DOF] ** 2))  # noqa: E731
+        slip = self.params.tyre_road is not None
+        J = inertias(self.params, vehicle_in_wheels=not slip)
+        m_side = 0.5 * self.params.vehicle.mass_kg if slip else 0.0  # else inside J10
+
+        def ke(row: np.ndarray) -> float:
+            rot = 0.5 * float(np.sum(J * row[K.CH_W:K.CH_W + N_DOF] ** 2))
+            return rot + 0.5 * m_side * float(np.sum(row[K.CH_VEH:K.CH_VEH + 2] ** 2))
         pe_end = elastic_energy(self.params, self.gear, x_end[K.CH_ED:K.CH_ED + N_ELEM])
         pe_0 = elastic_energy(self.params, self.gear, x0[K.CH_ED:K.CH_ED + N_ELEM])
         en = x_end[K.CH_EN:K.CH_EN + 4] - x0[K.CH_EN:K.CH_EN + 4]
@@ -118,6 +125,8 @@ class History:
             "clutch_slip_loss_j": float(en[1]),
             "damping_loss_j": float(en[2]),
             "road_loss_j": float(en[3]),
+            # slip losses in the contact patches (and the little energy left in the treads)
+            "tyre_contact_loss_j": float(x_end[K.CH_EN_TYRE] - x0[K.CH_EN_TYRE]),
         }
         sinks = sum(v for k, v in out.items() if k != "engine_work_j")
         out["residual_j"] = out["engine_work_j"] - sinks
@@ -229,3 +238,51 @@ def ringing_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, t1: float, sig
         return math.nan
     peaks = peaks[: max_cycles + 1]
     return float((peaks.size - 1) / (ts[peaks[-1]] - ts[peaks[0]]))
+
+
+
+
+def oscillation_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, sign: float = 1.0, half_cycles: int = 3,
+                             cutoff_hz: float = 25.0, min_prominence: float = 0.02) -> float:
+    """Frequency of the oscillation that follows the crest at t0, from its first
+    ``half_cycles`` half-periods (crest, trough, crest, ...), as an engineer reads a trace.
+
+    Made to compare a measured trace with a simulated one and to be fitted to: the
+    extrema are those of the trace low-passed at ``cutoff_hz`` with a prominence of at
+    least ``min_prominence`` of its range (noise and lash ripple make none), each refined
+    by a parabola through its three samples, so the result moves smoothly with the trace.
+    """
+    from scipy.signal import butter, filtfilt, find_peaks
+
+    if t.size < 32:
+        return math.nan
+    dt = float(np.median(np.diff(t)))
+    b, a = butter(2, min(cutoff_hz * 2 * dt, 0.99))
+    yf = filtfilt(b, a, sign * y)
+    lead = 0.5 / cutoff_hz  # start a little early, so that the crest at t0 is a peak
+    start = int(np.searchsorted(t, t0 - lead))
+    ys = yf[start:]
+    if ys.size < 16:
+        return math.nan
+    prom = min_prominence * (float(np.ptp(ys)) or 1.0)
+    crests, _ = find_peaks(ys, prominence=prom)
+    troughs, _ = find_peaks(-ys, prominence=prom)
+    crests = crests[t[start + crests] >= t0 - lead]
+    if crests.size == 0:
+        return math.nan
+    # alternate crest, trough, crest ... from the first crest on
+    ext, want_trough = [int(crests[0])], True
+    for i in sorted(np.concatenate([crests, troughs])):
+        if i > ext[-1] and (i in troughs) == want_trough:
+            ext.append(int(i))
+            want_trough = not want_trough
+        if len(ext) > half_cycles:
+            break
+    if len(ext) < half_cycles + 1:
+        return math.nan
+    idx = np.array(ext)
+    ym, y0, yp = ys[idx - 1], ys[idx], ys[np.minimum(idx + 1, ys.size - 1)]
+    den = ym - 2 * y0 + yp
+    shift = np.divide(0.5 * (ym - yp), den, out=np.zeros_like(den), where=den != 0)
+    times = (idx + shift) * dt
+    return float(half_cycles / (2.0 * (times[-1] - times[0])))

@@ -9,6 +9,10 @@ State vector ``x`` (all SI units):
     x[26]     speed-governor integral [throttle fraction]
     x[27:31]  energy accumulators [J]: engine work, clutch slip loss,
               damper dissipation, road-load work
+    x[31:38]  tyre-road contact (held at their initial values when slip is off):
+              vehicle speed LH/RH half-masses [m/s], tread deflection LH/RH [m],
+              load transferred off the driven axle [N] and its rate [N/s],
+              contact-patch work [J]
 Discrete state ``z`` (updated once per step, held through the RK4 stages):
     clamp load, stick flag, lock-up bookkeeping, record count, divergence flag.
 """
@@ -33,7 +37,12 @@ X_PHI = 0
 X_W = N_DOF
 X_GOV = 2 * N_DOF
 X_EN = X_GOV + 1  # engine work, slip loss, damper loss, road loss
-N_X = X_EN + 4
+X_V = X_EN + 4  # vehicle speed of the LH / RH half-mass [m/s] (tyre slip on)
+X_U = X_V + 2  # tread deflection LH / RH [m]: the transient slip is u / relaxation length
+X_DFZ = X_U + 2  # load transferred off the driven axle [N] (follows the acceleration by the body pitch)
+X_DFZ_RATE = X_DFZ + 1  # its rate [N/s]
+X_EN_TYRE = X_DFZ_RATE + 1  # work done into the two contact patches [J]
+N_X = X_EN_TYRE + 1
 
 # ---- discrete state -----------------------------------------------------------------
 Z_CLAMP = 0  # clamp load [N]
@@ -56,8 +65,11 @@ N_U = 2
 (SC_FACES_R, SC_MU_S, SC_MU_K, SC_MU_GRAD, SC_REFF, SC_FMAX, SC_WINDOW, SC_RATE,
  SC_J1, SC_J2, SC_FRIC0, SC_FRIC1, SC_IDLE_W, SC_IDLE_KP, SC_IDLE_FF,
  SC_GOV_W, SC_GOV_KP, SC_GOV_KI, SC_ROLL_N, SC_GRADE_N, SC_AERO_K, SC_V0,
- SC_R, SC_VEPS, SC_DMP_KSTOP, SC_N_DMP, SC_N_FL, SC_N_REL, SC_LAW) = range(29)
-N_SC = 29
+ SC_R, SC_VEPS, SC_DMP_KSTOP, SC_N_DMP, SC_N_FL, SC_N_REL, SC_LAW,
+ # tyre-road contact: SC_SLIP 1.0 = brush-model slip on, 0.0 = rolling without slip
+ SC_SLIP, SC_MU_ROAD, SC_SIGMA, SC_FZ_L, SC_FZ_R, SC_KP_L, SC_KP_R,
+ SC_INV_MV, SC_LT_GAIN, SC_PITCH_W2, SC_PITCH_2ZW) = range(40)
+N_SC = 40
 P_INVJ = N_SC  # 1/J per inertia
 P_ER = P_INVJ + N_DOF  # element ratio (signed for the gear; 1 for ungeared)
 P_EK = P_ER + N_ELEM  # element stiffness (the damper uses its table instead)
@@ -90,11 +102,17 @@ CH_TE = CH_CLAMP + 1
 CH_THR = CH_TE + 1
 CH_TDRV = CH_THR + 1  # engine torque at the driver's demand (before the speed governor)
 CH_EN = CH_TDRV + 1
-N_CH = CH_EN + 4
+CH_VEH = CH_EN + 4  # vehicle speed LH/RH [m/s] (no slip: wheel speed x radius)
+CH_FX = CH_VEH + 2  # longitudinal tyre force LH/RH [N] (no slip: tyre torque / radius)
+CH_KAPPA = CH_FX + 2  # transient slip ratio LH/RH (no slip: 0)
+CH_FZ = CH_KAPPA + 2  # wheel load LH/RH [N] (no slip: half the vehicle's weight)
+CH_EN_TYRE = CH_FZ + 2  # contact-patch work [J]
+N_CH = CH_EN_TYRE + 1
 
 # aux outputs of one right-hand-side evaluation
-A_CLUTCH, A_SLIP, A_CAPK, A_CAPS, A_STUCK, A_TE, A_THR, A_TDRV = range(8)
-N_AUX = 8
+(A_CLUTCH, A_SLIP, A_CAPK, A_CAPS, A_STUCK, A_TE, A_THR, A_TDRV,
+ A_FX_L, A_FX_R, A_KAPPA_L, A_KAPPA_R, A_FZ_L, A_FZ_R) = range(14)
+N_AUX = 14
 
 # peaks table: rows = elements + clutch; cols = max, t_max, min, t_min
 N_PEAK_ROWS = N_ELEM + 1
@@ -208,13 +226,50 @@ def _coupling(d, dv, k, c, bl):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _road_torque(w, p):
-    """Rolling + aerodynamic + climbing resistance of one side, as a torque at J10."""
-    R = p[SC_R]
-    v = w * R
+def _road_force(v, p):
+    """Rolling + aerodynamic + climbing resistance of one side [N] at vehicle speed v."""
     rel = v - p[SC_V0]
-    f = p[SC_ROLL_N] * _sat(v / p[SC_VEPS]) + p[SC_AERO_K] * rel * abs(rel) + p[SC_GRADE_N]
-    return f * R
+    return p[SC_ROLL_N] * _sat(v / p[SC_VEPS]) + p[SC_AERO_K] * rel * abs(rel) + p[SC_GRADE_N]
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def _road_torque(w, p):
+    """The road loads of one side as a torque at J10 (rolling without slip)."""
+    R = p[SC_R]
+    return _road_force(w * R, p) * R
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def tyre_force(kappa, mu_fz, peak_slip):
+    """Brush-model longitudinal tyre force [N] at slip ratio ``kappa``.
+
+    With s = |kappa| / peak_slip the force is mu_fz * (1 - (1 - s)^3) up to s = 1 and
+    mu_fz beyond: the theoretical brush model (parabolic contact pressure, one friction
+    coefficient), whose slip stiffness 3 * mu_fz / peak_slip is set by the peak slip.
+    """
+    s = abs(kappa) / peak_slip
+    if s >= 1.0:
+        f = mu_fz  # the whole contact patch slides
+    else:
+        r = 1.0 - s
+        f = mu_fz * (1.0 - r * r * r)
+    return f if kappa >= 0.0 else -f
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
+def tread_contact(u, v_roll, v, mu_fz, peak_slip, sigma):
+    """Force, tread-deflection rate and transient slip of one contact patch.
+
+    ``u`` is the tread's longitudinal deflection, ``v_roll`` = omega10 * R the belt's
+    rolling speed, ``v`` the vehicle's. The tread follows the slip over the relaxation
+    length sigma: du/dt = (v_roll - v) - V * u / sigma with V = max(|v|, |v_roll|), so
+    the transient slip u / sigma settles on (v_roll - v) / V, the slip ratio that stays
+    within -1..1 (locked wheel -1, wheel spinning at standstill +1), and at standstill
+    the tread is a spring instead of an infinitely stiff slip law.
+    """
+    kappa = u / sigma
+    vref = max(abs(v), abs(v_roll))
+    return tyre_force(kappa, mu_fz, peak_slip), (v_roll - v) - vref * kappa, kappa
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -280,9 +335,54 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
             t_slip = min(cap_k, abs(t_drv))
         t_cl = t_slip if slip > 0.0 else -t_slip
 
-    # --- road loads at the tyre belts ----------------------------------------------------
-    t_rdl = _road_torque(w10l, p)
-    t_rdr = _road_torque(w10r, p)
+    # --- tyre-road contact and road loads ---------------------------------------------------
+    R = p[SC_R]
+    if p[SC_SLIP] == 0.0:
+        # rolling without slip: the vehicle's mass is part of J10, the road loads act there
+        t_rdl = _road_torque(w10l, p)
+        t_rdr = _road_torque(w10r, p)
+        road_power = t_rdl * w10l + t_rdr * w10r
+        fxl = t_tyl / R
+        fxr = t_tyr / R
+        kl = 0.0
+        kr = 0.0
+        fzl = p[SC_FZ_L]
+        fzr = p[SC_FZ_R]
+        dx[X_V] = 0.0  # the contact states are not used
+        dx[X_V + 1] = 0.0
+        dx[X_U] = 0.0
+        dx[X_U + 1] = 0.0
+        dx[X_DFZ] = 0.0
+        dx[X_DFZ_RATE] = 0.0
+        dx[X_EN_TYRE] = 0.0
+    else:
+        # brush-model slip: J10 is the tyre belt alone; the tyre force drives the half-mass
+        vl = x[X_V]
+        vr = x[X_V + 1]
+        dfz = x[X_DFZ]
+        fzl = max(p[SC_FZ_L] - 0.5 * dfz, 0.0)
+        fzr = max(p[SC_FZ_R] - 0.5 * dfz, 0.0)
+        vrl = w10l * R
+        vrr = w10r * R
+        fxl, dul, kl = tread_contact(x[X_U], vrl, vl, p[SC_MU_ROAD] * fzl, p[SC_KP_L], p[SC_SIGMA])
+        fxr, dur, kr = tread_contact(x[X_U + 1], vrr, vr, p[SC_MU_ROAD] * fzr, p[SC_KP_R], p[SC_SIGMA])
+        f_rdl = _road_force(vl, p)
+        f_rdr = _road_force(vr, p)
+        t_rdl = fxl * R  # the road's reaction on the belt
+        t_rdr = fxr * R
+        road_power = f_rdl * vl + f_rdr * vr
+        dvl = (fxl - f_rdl) * p[SC_INV_MV]
+        dvr = (fxr - f_rdr) * p[SC_INV_MV]
+        dx[X_V] = dvl
+        dx[X_V + 1] = dvr
+        dx[X_U] = dul
+        dx[X_U + 1] = dur
+        # load transfer: the body pitches on its suspension (a damped mode) towards the
+        # quasi-static m a h / L, so the front axle unloads late in a snap-start
+        dfz_rate = x[X_DFZ_RATE]
+        dx[X_DFZ] = dfz_rate
+        dx[X_DFZ_RATE] = p[SC_PITCH_W2] * (p[SC_LT_GAIN] * 0.5 * (dvl + dvr) - dfz) - p[SC_PITCH_2ZW] * dfz_rate
+        dx[X_EN_TYRE] = fxl * (vrl - vl) + fxr * (vrr - vr)
 
     # --- equations of motion: J * dw/dt = sum of torques ----------------------------------
     for i in range(N_DOF):
@@ -316,7 +416,7 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
     dx[X_EN + 0] = t_eng * w1
     dx[X_EN + 1] = t_cl * slip
     dx[X_EN + 2] = damp_power
-    dx[X_EN + 3] = t_rdl * w10l + t_rdr * w10r
+    dx[X_EN + 3] = road_power
 
     elem_t[0] = t_dmp
     elem_t[1] = t_gear
@@ -337,6 +437,12 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
     aux[A_TE] = t_eng
     aux[A_THR] = u
     aux[A_TDRV] = t_drv
+    aux[A_FX_L] = fxl
+    aux[A_FX_R] = fxr
+    aux[A_KAPPA_L] = kl
+    aux[A_KAPPA_R] = kr
+    aux[A_FZ_L] = fzl
+    aux[A_FZ_R] = fzr
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -360,6 +466,19 @@ def _record(rec, row, t, x, k1, p, elem_t, aux):
     rec[row, CH_TDRV] = aux[A_TDRV]
     for i in range(4):
         rec[row, CH_EN + i] = x[X_EN + i]
+    if p[SC_SLIP] == 0.0:
+        rec[row, CH_VEH] = x[X_W + 11] * p[SC_R]
+        rec[row, CH_VEH + 1] = x[X_W + 12] * p[SC_R]
+    else:
+        rec[row, CH_VEH] = x[X_V]
+        rec[row, CH_VEH + 1] = x[X_V + 1]
+    rec[row, CH_FX] = aux[A_FX_L]
+    rec[row, CH_FX + 1] = aux[A_FX_R]
+    rec[row, CH_KAPPA] = aux[A_KAPPA_L]
+    rec[row, CH_KAPPA + 1] = aux[A_KAPPA_R]
+    rec[row, CH_FZ] = aux[A_FZ_L]
+    rec[row, CH_FZ + 1] = aux[A_FZ_R]
+    rec[row, CH_EN_TYRE] = x[X_EN_TYRE]
 
 
 @njit(cache=True, error_model="numpy")

@@ -46,9 +46,14 @@ class Modes:
     fit_relative_error: float
 
 
-def inertias(m: VehicleModel) -> np.ndarray:
+def inertias(m: VehicleModel, vehicle_in_wheels: bool = True) -> np.ndarray:
+    """The 13 inertias. J10 is the tyre belt plus half the vehicle's mass as m R^2 / 2
+    (rolling without slip, and the linear model always); ``vehicle_in_wheels=False``
+    gives the belt alone, as integrated when the tyres may slip (the mass is then a
+    state of its own)."""
     v = m.vehicle
-    eq = lambda side: side.tyre_belt_inertia_kg_m2 + 0.5 * v.mass_kg * v.tyre_radius_m**2  # noqa: E731
+    share = 0.5 * v.mass_kg * v.tyre_radius_m**2 if vehicle_in_wheels else 0.0
+    eq = lambda side: side.tyre_belt_inertia_kg_m2 + share  # noqa: E731
     return np.array([
         m.engine.inertia_kg_m2,
         m.clutch.plate_inertia_kg_m2,

@@ -168,6 +168,29 @@ class DampingParams:
 
 
 @dataclass(frozen=True)
+class TyreSideParams:
+    """One driven tyre's contact patch."""
+
+    static_wheel_load_n: float = _positive("vertical load on this tyre at rest on level ground")
+    peak_slip_ratio: float = _positive("slip ratio at which the force reaches road_mu x load (0 < s <= 1)")
+
+
+@dataclass(frozen=True)
+class TyreRoadParams:
+    """Longitudinal tyre-road slip (brush model). Absent = rolling without slip, the
+    study's model: the vehicle's mass is then part of the tyre-belt inertia J10."""
+
+    road_mu: float = _positive("peak tyre-road friction coefficient")
+    tread_relaxation_length_m: float = _positive("rolled distance over which the tread force follows the slip")
+    cg_height_m: float = _nonneg("centre of gravity above the road, for the load transfer (0 = none)")
+    wheelbase_m: float = _positive("")
+    pitch_frequency_hz: float = _positive("body pitch mode on the suspension: the load transfer follows it")
+    pitch_damping_ratio: float = _positive("damping ratio of the pitch mode")
+    left: TyreSideParams = None  # type: ignore[assignment]
+    right: TyreSideParams = None  # type: ignore[assignment]
+
+
+@dataclass(frozen=True)
 class VehicleModel:
     """The whole parameter set."""
 
@@ -181,6 +204,9 @@ class VehicleModel:
     right: SideParams = None  # type: ignore[assignment]
     vehicle: VehicleParams = None  # type: ignore[assignment]
     damping: DampingParams = None  # type: ignore[assignment]
+    # optional section: absent (or null) = no contact-patch slip; to_dict() leaves it out
+    # then, so a no-slip set keeps the fingerprint it had before the section existed
+    tyre_road: TyreRoadParams | None = field(default=None, metadata={"optional_section": True})
     source: str = field(default="<memory>", compare=False, metadata={"internal": True})
 
     # -- derived quantities -------------------------------------------------------
@@ -209,9 +235,34 @@ def reference_vehicle_path() -> Path:
     return Path(str(resources.files("sim_core") / "data" / REFERENCE_VEHICLE))
 
 
+def builtin_params_path(name: str) -> Path:
+    """The file of a built-in parameter set by name (``measured_car``)."""
+    return Path(str(resources.files("sim_core") / "data" / f"{name}.yaml"))
+
+
+def builtin_params() -> list[str]:
+    """Names of the built-in parameter sets (the YAML files in sim_core/data)."""
+    folder = resources.files("sim_core") / "data"
+    return sorted(Path(str(f)).stem for f in folder.iterdir() if str(f).endswith(".yaml"))
+
+
+def resolve_params_path(path: str | Path | None) -> Path:
+    """A file path, or a built-in set's name (no suffix, no such file here)."""
+    if path is None:
+        return reference_vehicle_path()
+    p = Path(path)
+    if p.exists() or p.suffix or len(p.parts) > 1:
+        return p
+    if str(path) in builtin_params():
+        return builtin_params_path(str(path))
+    raise ParameterError(f"{path}: no such parameter file and no built-in parameter set of that name "
+                         f"(built in: {', '.join(builtin_params())})")
+
+
 def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> VehicleModel:
-    """Load and validate a parameter file (None = the built-in reference vehicle)."""
-    p = Path(path) if path is not None else reference_vehicle_path()
+    """Load and validate a parameter file or a built-in set by name (None = the
+    built-in reference vehicle)."""
+    p = resolve_params_path(path)
     try:
         text = p.read_text()
     except OSError as exc:
@@ -261,6 +312,8 @@ def to_dict(obj: Any) -> dict:
         if f.metadata.get("internal"):
             continue
         v = getattr(obj, f.name)
+        if v is None and f.metadata.get("optional_section"):
+            continue
         if dataclasses.is_dataclass(v):
             out[f.name] = to_dict(v)
         elif isinstance(v, tuple):
@@ -288,9 +341,14 @@ def _build(cls: type, raw: Any, prefix: str, source: str) -> Any:
     values = {}
     for name, f in fields.items():
         key = prefix + name
+        hint = hints[name]
+        if f.metadata.get("optional_section"):
+            if raw.get(name) is None:
+                values[name] = None
+                continue
+            hint = next(h for h in typing.get_args(hint) if h is not type(None))
         if name not in raw:
             raise ParameterError(f"{source}: missing key {key}")
-        hint = hints[name]
         if dataclasses.is_dataclass(hint):
             values[name] = _build(hint, raw[name], key + ".", source)
         else:
@@ -372,3 +430,7 @@ def _check_relations(m: VehicleModel, source: str) -> None:
             fail(f"damper.{side}_stage_end_deg", "must be strictly increasing")
     if d.linearise_stage >= len(d.drive_stage_stiffness_nm_per_deg):
         fail("damper.linearise_stage", "is not a drive stage index")
+    if m.tyre_road is not None:
+        for side in ("left", "right"):
+            if getattr(m.tyre_road, side).peak_slip_ratio > 1.0:
+                fail(f"tyre_road.{side}.peak_slip_ratio", "must be <= 1 (a slip ratio)")

@@ -90,9 +90,11 @@ def build_plant(
     sc[K.SC_VEPS] = v.standstill_speed_m_s
     sc[K.SC_DMP_KSTOP] = m.damper.stop_stiffness_nm_per_rad
     sc[K.SC_LAW] = SLIP_LAW_CODE[cl.slip_torque_law]
+    slip = m.tyre_road is not None
+    set_contact_scalars(sc, m)
 
     return K.Plant(
-        inv_j=1.0 / inertias(m),
+        inv_j=1.0 / inertias(m, vehicle_in_wheels=not slip),
         er=ratio.astype(float),
         ek=k.astype(float),
         ec=np.asarray(c, dtype=float),
@@ -105,6 +107,28 @@ def build_plant(
         rel_f=np.array(cl.release.clamp_fraction_points, dtype=float),
         sc=sc,
     )
+
+
+def set_contact_scalars(sc: np.ndarray, m: VehicleModel) -> None:
+    """The tyre-road contact's kernel scalars (SC_SLIP .. SC_PITCH_2ZW)."""
+    v, tr = m.vehicle, m.tyre_road
+    if tr is None:
+        sc[K.SC_SLIP] = 0.0
+        # recorded as the wheel load: the model's per-side share of the weight
+        sc[K.SC_FZ_L] = sc[K.SC_FZ_R] = 0.5 * v.mass_kg * G_M_S2 * math.cos(math.radians(v.grade_deg))
+        return
+    sc[K.SC_SLIP] = 1.0
+    sc[K.SC_MU_ROAD] = tr.road_mu
+    sc[K.SC_SIGMA] = tr.tread_relaxation_length_m
+    sc[K.SC_FZ_L] = tr.left.static_wheel_load_n * math.cos(math.radians(v.grade_deg))
+    sc[K.SC_FZ_R] = tr.right.static_wheel_load_n * math.cos(math.radians(v.grade_deg))
+    sc[K.SC_KP_L] = tr.left.peak_slip_ratio
+    sc[K.SC_KP_R] = tr.right.peak_slip_ratio
+    sc[K.SC_INV_MV] = 1.0 / (0.5 * v.mass_kg)  # each side drives half the car, as without slip
+    sc[K.SC_LT_GAIN] = v.mass_kg * tr.cg_height_m / tr.wheelbase_m
+    w_pitch = 2.0 * math.pi * tr.pitch_frequency_hz
+    sc[K.SC_PITCH_W2] = w_pitch * w_pitch
+    sc[K.SC_PITCH_2ZW] = 2.0 * tr.pitch_damping_ratio * w_pitch
 
 
 def steady_throttle(m: VehicleModel, engine_speed_rpm: float) -> float:

@@ -19,7 +19,7 @@ import numpy as np
 
 from . import kernel as K
 from .history import History
-from .layout import N_DOF, N_ELEM, SHAFT_L, SHAFT_R, TYRE_ELEMENTS, GEARS
+from .layout import N_DOF, N_ELEM, SHAFT_L, SHAFT_R, GEARS
 from .linear import gear_ratio
 from .params import VehicleModel, load_params
 from .plant import RPM, build_plant, steady_throttle
@@ -66,7 +66,7 @@ class Outputs:
     element_torque_nm: tuple[float, ...]  # layout.ELEMENTS order
     driveshaft_torque_lh_nm: float
     driveshaft_torque_rh_nm: float
-    tyre_force_lh_n: float  # longitudinal, tyre torque / radius
+    tyre_force_lh_n: float  # longitudinal: contact force (no slip: tyre torque / radius)
     tyre_force_rh_n: float
     wheel_speed_lh_rad_s: float
     wheel_speed_rh_rad_s: float
@@ -78,6 +78,13 @@ class Outputs:
     clutch_stuck: bool
     clamp_load_n: float
     diverged: bool
+    # tyre-road contact (no slip: vehicle speed = wheel speed x radius, slip 0, load = m g / 2)
+    vehicle_speed_lh_m_s: float = 0.0
+    vehicle_speed_rh_m_s: float = 0.0
+    slip_ratio_lh: float = 0.0
+    slip_ratio_rh: float = 0.0
+    wheel_load_lh_n: float = 0.0
+    wheel_load_rh_n: float = 0.0
 
 
 class Simulator:
@@ -118,6 +125,7 @@ class Simulator:
         w_in = w_out * ratio
         speeds = [ic.engine_speed_rpm * RPM, w_in, w_in, w_out, w_out, w_out, w_diff] + [w_wheel] * 6
         x[K.X_W:K.X_W + N_DOF] = speeds
+        x[K.X_V] = x[K.X_V + 1] = ic.vehicle_speed_m_s  # rolling, treads relaxed
         target = self.governor_speed_rpm
         # preset the governor integral so a held engine speed starts in equilibrium
         x[K.X_GOV] = steady_throttle(m, target if target is not None else ic.engine_speed_rpm)
@@ -211,7 +219,6 @@ class Simulator:
     # -- outputs -------------------------------------------------------------------------
     def output(self) -> Outputs:
         r = self._out[0]
-        R = self.params.vehicle.tyre_radius_m
         et = r[K.CH_ET:K.CH_ET + N_ELEM]
         w = r[K.CH_W:K.CH_W + N_DOF]
         return Outputs(
@@ -222,8 +229,8 @@ class Simulator:
             element_torque_nm=tuple(et.tolist()),
             driveshaft_torque_lh_nm=float(et[SHAFT_L]),
             driveshaft_torque_rh_nm=float(et[SHAFT_R]),
-            tyre_force_lh_n=float(et[TYRE_ELEMENTS[0]] / R),
-            tyre_force_rh_n=float(et[TYRE_ELEMENTS[1]] / R),
+            tyre_force_lh_n=float(r[K.CH_FX]),
+            tyre_force_rh_n=float(r[K.CH_FX + 1]),
             wheel_speed_lh_rad_s=float(w[-2]),
             wheel_speed_rh_rad_s=float(w[-1]),
             engine_speed_rpm=float(w[0] / RPM),
@@ -234,6 +241,12 @@ class Simulator:
             clutch_stuck=bool(r[K.CH_STUCK] > 0.5),
             clamp_load_n=float(r[K.CH_CLAMP]),
             diverged=self.diverged,
+            vehicle_speed_lh_m_s=float(r[K.CH_VEH]),
+            vehicle_speed_rh_m_s=float(r[K.CH_VEH + 1]),
+            slip_ratio_lh=float(r[K.CH_KAPPA]),
+            slip_ratio_rh=float(r[K.CH_KAPPA + 1]),
+            wheel_load_lh_n=float(r[K.CH_FZ]),
+            wheel_load_rh_n=float(r[K.CH_FZ + 1]),
         )
 
     def history(self) -> History:

@@ -1,0 +1,548 @@
+"""Fitting parameters to a measurement: least squares (scipy.optimize.least_squares)
+of named parameter keys, with uncertainties from the Jacobian at the solution.
+
+Two objectives share the machinery:
+  * :class:`TraceObjective` - a measured wheel-torque CSV (what `driveline validate`
+    reads): the aligned LH/RH time histories, their peaks and the frequency of the
+    oscillation after the peak. The time offset between measurement and simulation is
+    fitted with the parameters (it is not known to better than a sample or two);
+  * :class:`TargetObjective` - published summary figures only (peak torques, frequency),
+    how the built-in measured car was derived from the study's test-car figures.
+
+Every variable is scaled by its start value, so the optimiser sees numbers near 1.
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from .history import History, oscillation_frequency_hz
+from .params import ParameterError, VehicleModel, to_dict
+from .scenario import Scenario
+from .validation import Measured, compare_side
+
+SIDES = (("lh", "driveshaft_lh"), ("rh", "driveshaft_rh"))
+DIFF_STEP = 2e-3  # relative finite-difference step: well above the integrator's noise floor
+DEFAULT_SPAN = 4.0  # default bounds: start / 4 .. start x 4
+
+
+class FitError(ValueError):
+    """A fit that cannot start or did not converge; the message says which and why."""
+
+
+# -- which parameters --------------------------------------------------------------------
+@dataclass(frozen=True)
+class FitKey:
+    key: str  # dotted parameter key
+    start: float
+    lower: float
+    upper: float
+
+    @property
+    def scale(self) -> float:
+        return abs(self.start) if self.start != 0 else 1.0
+
+
+def _lookup(params: VehicleModel, key: str) -> Any:
+    node: Any = to_dict(params)
+    for part in key.split("."):
+        if not isinstance(node, dict) or part not in node:
+            raise KeyError(key)
+        node = node[part]
+    return node
+
+
+def _scalar_keys(node: Any, prefix: str = "") -> list[str]:
+    if isinstance(node, dict):
+        return [k for name, v in node.items() for k in _scalar_keys(v, f"{prefix}{name}.")]
+    return [prefix.rstrip(".")] if isinstance(node, float) else []
+
+
+def parse_fit_keys(params: VehicleModel, keys: Sequence[str], bounds: Sequence[str] = ()) -> list[FitKey]:
+    """Validate ``--fit`` keys and ``--bounds KEY=LO:HI``; errors name the key."""
+    if not keys:
+        raise FitError("--fit: name at least one parameter key")
+    out: dict[str, FitKey] = {}
+    for key in keys:
+        if key in out:
+            raise FitError(f"--fit: {key!r} is named twice")
+        try:
+            v = _lookup(params, key)
+        except KeyError:
+            near = difflib.get_close_matches(key, _scalar_keys(to_dict(params)), n=1)
+            hint = f"; did you mean {near[0]!r}?" if near else ""
+            raise FitError(f"--fit: unknown parameter key {key!r}{hint}") from None
+        if isinstance(v, dict):
+            raise FitError(f"--fit: {key!r} is a section, not a parameter")
+        if v is None:
+            raise FitError(f"--fit: {key!r} has no value in this parameter set (null); set one to fit it")
+        if isinstance(v, bool) or not isinstance(v, float):
+            kind = "a list" if isinstance(v, list) else "a whole number" if isinstance(v, int) else "not a number"
+            raise FitError(f"--fit: {key!r} is {kind}; only single real-valued parameters can be fitted")
+        check = _field_check(key)
+        if check == "unit":
+            lo, hi = 0.0, 1.0
+        elif check in ("positive", "nonneg"):
+            lo, hi = (v / DEFAULT_SPAN, v * DEFAULT_SPAN) if v > 0 else (0.0, 1.0)
+        else:
+            span = DEFAULT_SPAN * abs(v) if v != 0 else 1.0
+            lo, hi = v - span, v + span
+        out[key] = FitKey(key, float(v), lo, hi)
+    for text in bounds:
+        m = re.fullmatch(r"\s*([^=\s]+)\s*=\s*([^:]+):(.+)", text)
+        if not m:
+            raise FitError(f"--bounds {text!r}: expected KEY=LO:HI")
+        key = m.group(1)
+        if key not in out:
+            raise FitError(f"--bounds {text!r}: {key!r} is not one of the --fit keys")
+        try:
+            lo, hi = float(m.group(2)), float(m.group(3))
+        except ValueError:
+            raise FitError(f"--bounds {text!r}: LO and HI must be numbers") from None
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+            raise FitError(f"--bounds {text!r}: need finite LO < HI")
+        start = out[key].start
+        if not lo <= start <= hi:
+            raise FitError(f"--bounds {text!r}: the start value {start:g} of {key} lies outside")
+        out[key] = FitKey(key, start, lo, hi)
+    return list(out.values())
+
+
+def _field_check(key: str) -> str:
+    """The validation kind (positive, unit, ...) of a dotted parameter key."""
+    import dataclasses
+    import typing
+
+    cls: Any = VehicleModel
+    parts = key.split(".")
+    for part in parts[:-1]:
+        hint = typing.get_type_hints(cls)[part]
+        cls = next((h for h in typing.get_args(hint) if dataclasses.is_dataclass(h)), hint)
+    f = {f.name: f for f in dataclasses.fields(cls)}[parts[-1]]
+    return f.metadata.get("check", "finite")
+
+
+def apply(params: VehicleModel, keys: Sequence[FitKey], values: Sequence[float]) -> VehicleModel:
+    try:
+        return params.replace({k.key: float(v) for k, v in zip(keys, values)})
+    except ParameterError as exc:
+        trial = ", ".join(f"{k.key}={v:.6g}" for k, v in zip(keys, values))
+        raise FitError(f"trial values {trial} are not a valid parameter set ({exc}); narrow --bounds") from None
+
+
+# -- objectives ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Extra:
+    """A fitted variable that is not a vehicle parameter (e.g. the time offset)."""
+
+    name: str
+    start: float
+    lower: float
+    upper: float
+    scale: float
+
+
+class TraceObjective:
+    """Measured LH/RH wheel torques: aligned histories, peaks, oscillation frequency.
+
+    Residuals, each side: the history error at every measured sample over the peak
+    magnitude and sqrt(samples) (their squares sum to (RMS / peak)^2); the relative
+    error of the peak; the relative error of the frequency of the 1.5 cycles after the
+    peak (``oscillation_frequency_hz``). Peak and frequency are read off both traces
+    alike: the simulation sampled at the measured times, both low-passed at
+    ``SMOOTH_HZ`` (a noisy maximum overstates a peak by about two noise sigmas).
+    """
+
+    SMOOTH_HZ = 30.0
+    ANTI_ALIAS_HZ = 60.0  # on the simulation before it is sampled at the measured times
+    CREST_S = 0.01  # half-width of the parabola fitted to the crest of a peak
+    PEAK_WEIGHT = 1.0  # on the relative peak error, as on (RMS / peak) of the history
+    FREQUENCY_WEIGHT = 1.0
+
+    def __init__(self, measured: Measured, max_shift_s: float = 0.2) -> None:
+        self.measured = measured
+        self.max_shift_s = max_shift_s
+        self.meas = {side: getattr(measured, f"{side}_nm") for side, _ in SIDES}
+        self.read_meas = {side: self._read(self.meas[side]) for side, _ in SIDES}
+        self.crest = {side: self._crest_index(self.meas[side]) for side, _ in SIDES}
+        for side, _ in SIDES:
+            if self.read_meas[side][0] == 0.0:
+                raise FitError(f"{measured.source}: the {side.upper()} torque is zero throughout")
+        self.extras: tuple[Extra, ...] = ()
+
+    def _read(self, y: np.ndarray, near: int | None = None) -> tuple[float, float]:
+        """(peak, frequency after it) of a trace at the measured sample times.
+
+        The peak is the vertex of a parabola fitted to the low-passed crest over
+        +-CREST_S (unbiased by noise, where the largest noisy sample is not). ``near``
+        fixes the crest's sample (the measured one): the read-out of the simulation then
+        moves smoothly with the parameters instead of jumping a sample at a time.
+        """
+        t = self.measured.time_s
+        dt = float(np.median(np.diff(t)))
+        ys = self._smooth(y)
+        w = max(int(round(self.CREST_S / dt)), 2)
+        i = int(np.argmax(np.abs(ys)))
+        if near is not None and abs(i - near) <= w // 2:
+            i = near
+        sign = float(np.sign(ys[i]) or 1.0)
+        lo, hi = max(i - w, 0), min(i + w + 1, ys.size)
+        c = np.polyfit(t[lo:hi] - t[i], ys[lo:hi], 2)
+        t_v = -c[1] / (2 * c[0]) if c[0] * sign < 0 else 0.0
+        t_v = min(max(t_v, t[lo] - t[i]), t[hi - 1] - t[i])
+        return float(np.polyval(c, t_v)), oscillation_frequency_hz(t, y, float(t[i]), sign)
+
+    def _smooth(self, y: np.ndarray) -> np.ndarray:
+        from scipy.signal import butter, filtfilt
+
+        dt = float(np.median(np.diff(self.measured.time_s)))
+        b, a = butter(2, min(self.SMOOTH_HZ * 2 * dt, 0.99))
+        return filtfilt(b, a, y)
+
+    def _crest_index(self, y: np.ndarray) -> int:
+        return int(np.argmax(np.abs(self._smooth(y))))
+
+    def duration_s(self) -> float:
+        return float(self.measured.time_s[-1]) + self.max_shift_s + 0.05
+
+    def record_interval_s(self) -> float:
+        return 1e-4  # fine enough that sampling it at the measured times adds no error
+
+    def start(self, h: History) -> None:
+        """Initial alignment from the base simulation (grid search, as `validate`)."""
+        shifts = [compare_side(h.t, h.torque(elem), self.measured.time_s, self.meas[side],
+                               self.max_shift_s).alignment_shift_s for side, elem in SIDES]
+        s0 = float(np.mean(shifts))
+        self.extras = (Extra("time_shift_s", s0, s0 - 0.05, s0 + 0.05, 0.01),)
+
+    def _sim(self, h: History, elem: str, shift: float) -> np.ndarray:
+        """The simulated torque at the measured sample times (shifted), low-passed first
+        as an acquisition's anti-alias filter would: the gear rattle's kHz ripple, whose
+        phase jumps with every parameter change, would otherwise alias into the samples
+        and make the objective rough."""
+        from scipy.signal import butter, filtfilt
+
+        dt = float(np.median(np.diff(h.t)))
+        b, a = butter(2, min(self.ANTI_ALIAS_HZ * 2 * dt, 0.99))
+        return np.interp(self.measured.time_s - shift, h.t, filtfilt(b, a, h.torque(elem)))
+
+    def residuals(self, h: History, extra: Sequence[float]) -> np.ndarray:
+        n = self.measured.time_s.size
+        parts = []
+        for side, elem in SIDES:
+            y_sim = self._sim(h, elem, extra[0])
+            pm, fm = self.read_meas[side]
+            ps, fs = self._read(y_sim, self.crest[side])
+            parts.append((y_sim - self.meas[side]) / (abs(pm) * math.sqrt(n)))
+            parts.append([self.PEAK_WEIGHT * (ps - pm) / abs(pm)])
+            if math.isfinite(fm):
+                parts.append([self.FREQUENCY_WEIGHT * ((fs - fm) / fm if math.isfinite(fs) else 1.0)])
+        return np.concatenate([np.ravel(p) for p in parts])
+
+    def residual_variance(self, h: History, extra: Sequence[float], n_fitted: int,
+                          replicas: int = 200) -> np.ndarray:
+        """Variance of each residual under the measurement's noise, for the uncertainty.
+
+        The noise sigma is the residual standard error of the fitted histories; the peak
+        and frequency read-outs are repeated on the fitted trace plus that much white
+        noise (Monte Carlo), since they are not simple sums of samples.
+        """
+        n = self.measured.time_s.size
+        sims = {side: self._sim(h, elem, extra[0]) for side, elem in SIDES}
+        rss = sum(float(np.sum((sims[side] - self.meas[side]) ** 2)) for side, _ in SIDES)
+        sigma_n = math.sqrt(rss / max(2 * n - n_fitted, 1))
+        rng = np.random.default_rng(0)
+        var = []
+        for side, _ in SIDES:
+            pm, fm = self.read_meas[side]
+            var.append(np.full(n, (sigma_n / (abs(pm) * math.sqrt(n))) ** 2))
+            reads = np.array([self._read(sims[side] + rng.normal(0.0, sigma_n, n), self.crest[side])
+                              for _ in range(replicas)])
+            var.append([(self.PEAK_WEIGHT * np.std(reads[:, 0]) / abs(pm)) ** 2])
+            if math.isfinite(fm):
+                var.append([(self.FREQUENCY_WEIGHT * np.nanstd(reads[:, 1]) / fm) ** 2])
+        return np.concatenate([np.ravel(v) for v in var])
+
+    def metrics(self, h: History, extra: Sequence[float]) -> dict[str, dict[str, float]]:
+        out = {}
+        for side, elem in SIDES:
+            y_sim = self._sim(h, elem, extra[0])
+            pm, fm = self.read_meas[side]
+            ps, fs = self._read(y_sim, self.crest[side])
+            out[side] = {"peak_measured_nm": pm, "peak_simulated_nm": ps, "frequency_measured_hz": fm,
+                         "frequency_simulated_hz": fs,
+                         "rms_error_nm": float(np.sqrt(np.mean((y_sim - self.meas[side]) ** 2)))}
+        return out
+
+
+class TargetObjective:
+    """Published figures only: LH/RH peak torque and the frequency after the peak."""
+
+    extras: tuple[Extra, ...] = ()
+
+    def __init__(self, peak_lh_nm: float, peak_rh_nm: float, frequency_hz: float, duration_s: float = 1.0) -> None:
+        self.peaks = {"lh": peak_lh_nm, "rh": peak_rh_nm}
+        self.frequency_hz = frequency_hz
+        self._duration_s = duration_s
+
+    def duration_s(self) -> float:
+        return self._duration_s
+
+    def record_interval_s(self) -> float:
+        return 1e-4
+
+    def start(self, h: History) -> None:
+        pass
+
+    def metrics(self, h: History, extra: Sequence[float] = ()) -> dict[str, dict[str, float]]:
+        out = {}
+        for side, elem in SIDES:
+            pk = h.peak(elem)
+            out[side] = {"peak_measured_nm": self.peaks[side], "peak_simulated_nm": pk.torque_nm,
+                         "frequency_measured_hz": self.frequency_hz,
+                         "frequency_simulated_hz": oscillation_frequency_hz(
+                             h.t, h.torque(elem), pk.time_s, float(np.sign(pk.torque_nm) or 1.0))}
+        return out
+
+    def residual_variance(self, h: History, extra: Sequence[float], n_fitted: int) -> None:
+        return None  # exact figures: no measurement noise to propagate
+
+    def residuals(self, h: History, extra: Sequence[float] = ()) -> np.ndarray:
+        r = []
+        for side, m in self.metrics(h).items():
+            r.append((m["peak_simulated_nm"] - m["peak_measured_nm"]) / m["peak_measured_nm"])
+            f = m["frequency_simulated_hz"]
+            r.append((f - self.frequency_hz) / self.frequency_hz if math.isfinite(f) else 1.0)
+        return np.array(r)
+
+
+# -- the fit -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FittedValue:
+    key: str
+    start: float
+    value: float
+    sigma: float  # 1-sigma from the Jacobian (nan when not estimable)
+    lower: float
+    upper: float
+
+    @property
+    def at_bound(self) -> bool:
+        tol = 1e-6 * (self.upper - self.lower)
+        return self.value <= self.lower + tol or self.value >= self.upper - tol
+
+    def as_dict(self) -> dict:
+        return {"key": self.key, "start": self.start, "fitted": self.value, "sigma": self.sigma,
+                "sigma_pct": 100 * self.sigma / abs(self.value) if self.value else math.nan,
+                "lower": self.lower, "upper": self.upper, "at_bound": self.at_bound}
+
+
+@dataclass(frozen=True)
+class FitResult:
+    base: VehicleModel
+    fitted: VehicleModel
+    values: tuple[FittedValue, ...]  # vehicle parameters, then the extras
+    correlation: np.ndarray
+    cost_start: float
+    cost_end: float
+    nfev: int
+    message: str
+    before: History
+    after: History
+    metrics_before: dict
+    metrics_after: dict
+    extra_start: tuple[float, ...] = ()
+    extra_end: tuple[float, ...] = ()
+    history_of_cost: tuple[float, ...] = field(default=(), repr=False)
+
+    def as_dict(self) -> dict:
+        return {
+            "parameters": [v.as_dict() for v in self.values],
+            "correlation": self.correlation,
+            "cost_start": self.cost_start, "cost_end": self.cost_end, "evaluations": self.nfev,
+            "message": self.message, "before": self.metrics_before, "after": self.metrics_after,
+        }
+
+
+def _simulate(params: VehicleModel, scenario: Scenario) -> History:
+    from .batch import simulate
+    from .simulator import SimulationDiverged
+
+    try:
+        return simulate(scenario, params)
+    except SimulationDiverged as exc:
+        raise FitError(f"the simulation diverged with trial parameters ({exc}); narrow --bounds") from None
+
+
+def fit(params: VehicleModel, keys: Sequence[FitKey], objective: TraceObjective | TargetObjective,
+        scenario: Scenario, *, max_evaluations: int = 200, progress: Callable[[str], None] | None = None,
+        xtol: float = 1e-6, ftol: float = 1e-8) -> FitResult:
+    """Least-squares fit of ``keys`` to ``objective`` on ``scenario`` (bounded trust region)."""
+    sc = scenario.replace(duration_s=objective.duration_s(), record_interval_s=objective.record_interval_s())
+    before = _simulate(params, sc)
+    objective.start(before)
+    extras = objective.extras
+    scales = np.array([k.scale for k in keys] + [e.scale for e in extras])
+    lo = np.array([k.lower for k in keys] + [e.lower for e in extras]) / scales
+    hi = np.array([k.upper for k in keys] + [e.upper for e in extras]) / scales
+    x0 = np.array([k.start for k in keys] + [e.start for e in extras]) / scales
+    n_par = len(keys)
+    costs: list[float] = []
+
+    def unpack(theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x = theta * scales
+        return x[:n_par], x[n_par:]
+
+    def residuals(theta: np.ndarray) -> np.ndarray:
+        values, extra = unpack(theta)
+        h = _simulate(apply(params, keys, values), sc)
+        r = objective.residuals(h, extra)
+        costs.append(0.5 * float(r @ r))
+        if progress is not None:
+            shown = "  ".join(f"{k.key.split('.')[-1]}={v:.5g}" for k, v in zip(keys, values))
+            progress(f"evaluation {len(costs):3d}: cost {costs[-1]:.4e}  {shown}")
+        return r
+
+    r0 = objective.residuals(before, [e.start for e in extras])
+    cost0 = 0.5 * float(r0 @ r0)
+    res = least_squares(residuals, x0, bounds=(lo, hi), method="trf", diff_step=DIFF_STEP,
+                        x_scale=1.0, xtol=xtol, ftol=ftol, gtol=1e-10, max_nfev=max_evaluations)
+    if res.status <= 0:
+        raise FitError(f"the fit did not converge within {max_evaluations} evaluations "
+                       f"(cost {cost0:.4g} -> {res.cost:.4g}): {res.message}; try fewer keys, tighter --bounds "
+                       f"or a closer --params start")
+    values, extra = unpack(res.x)
+    J = res.jac
+    names = [k.key for k in keys] + [e.name for e in extras]
+    if np.linalg.matrix_rank(J) < res.x.size:
+        dead = [name for name, col in zip(names, J.T) if not np.any(col)]
+        raise FitError(f"the objective does not change with {', '.join(dead) or 'some combination of the keys'}: "
+                       f"the measurement cannot determine {'it' if len(dead) == 1 else 'them'}; fit fewer keys")
+    fitted = apply(params, keys, values)
+    after = _simulate(fitted, sc)
+    # 1-sigma: the measurement noise carried through the Jacobian to the fitted values,
+    # cov = A J^T diag(var r) J A with A = (J^T J)^-1 (linearised least squares)
+    var = objective.residual_variance(after, extra, n_par)
+    sigma = np.full(res.x.size, math.nan)
+    corr = np.full((res.x.size, res.x.size), math.nan)
+    if var is not None:
+        A = np.linalg.inv(J.T @ J)
+        cov = A @ (J.T * var) @ J @ A
+        d = np.sqrt(np.diag(cov))
+        sigma = d * scales
+        corr = cov / np.outer(d, d)
+    out = [FittedValue(k.key, k.start, float(v), float(s), k.lower, k.upper)
+           for k, v, s in zip(keys, values, sigma[:n_par])]
+    out += [FittedValue(e.name, e.start, float(v), float(s), e.lower, e.upper)
+            for e, v, s in zip(extras, extra, sigma[n_par:])]
+    return FitResult(params, fitted, tuple(out), corr, cost0, float(res.cost), int(res.nfev), res.message,
+                     before, after, objective.metrics(before, [e.start for e in extras]),
+                     objective.metrics(after, extra), tuple(e.start for e in extras), tuple(float(v) for v in extra),
+                     tuple(costs))
+
+
+# -- results as text and as a parameter file --------------------------------------------------
+def table_text(res: FitResult) -> str:
+    rows = [f"{'parameter':<40} {'start':>12} {'fitted':>12} {'+- 1 sigma':>12} {'[%]':>7}  bounds"]
+    rows.append("-" * (len(rows[0]) + 24))
+    for v in res.values:
+        pct = 100 * v.sigma / abs(v.value) if v.value and math.isfinite(v.sigma) else math.nan
+        mark = "  (at its bound)" if v.at_bound else ""
+        rows.append(f"{v.key:<40} {v.start:>12.6g} {v.value:>12.6g} {v.sigma:>12.3g} {pct:>7.2f}  "
+                    f"{v.lower:.4g} .. {v.upper:.4g}{mark}")
+    rows.append(f"\ncost {res.cost_start:.4g} -> {res.cost_end:.4g} in {res.nfev} evaluations ({res.message})")
+    rows.append(f"\n{'':<34} {'measured':>10} {'before':>10} {'after':>10}")
+    labels = (("peak [N m]", "peak_measured_nm", "peak_simulated_nm", "{:.1f}"),
+              ("frequency after the peak [Hz]", "frequency_measured_hz", "frequency_simulated_hz", "{:.2f}"))
+    for side in ("lh", "rh"):
+        b, a = res.metrics_before[side], res.metrics_after[side]
+        for label, km, ks, fmt in labels:
+            rows.append(f"{side.upper() + ' ' + label:<34} {fmt.format(b[km]):>10} {fmt.format(b[ks]):>10} "
+                        f"{fmt.format(a[ks]):>10}")
+        if "rms_error_nm" in b:
+            rows.append(f"{side.upper() + ' RMS error [N m]':<34} {'':>10} {b['rms_error_nm']:>10.1f} "
+                        f"{a['rms_error_nm']:>10.1f}")
+    return "\n".join(rows)
+
+
+def write_params(res: FitResult, path: Path, note: str) -> Path:
+    """The fitted parameter set as a file `--params` accepts.
+
+    When the base set came from a YAML file, that file is copied with the fitted lines
+    changed in place (its comments kept, each changed line marked FIT); otherwise the
+    whole set is written out plainly.
+    """
+    fitted = {v.key: v for v in res.values if "." in v.key}
+    text = None
+    src = Path(res.base.source)
+    if src.suffix.lower() in (".yaml", ".yml") and src.is_file():
+        text = _edit_yaml(src.read_text(), fitted)
+    if text is None:
+        import yaml
+
+        text = yaml.safe_dump(to_dict(res.fitted), sort_keys=False)
+    head = [f"# {line}" if line else "#" for line in note.splitlines()]
+    path.write_text("\n".join(head) + "\n" + text)
+    from .params import load_params
+
+    load_params(path)  # what we write must load
+    return path
+
+
+def _edit_yaml(text: str, fitted: dict[str, FittedValue]) -> str | None:
+    """Replace ``key: value`` lines of block-style YAML by dotted key; None if one is missing."""
+    lines = text.splitlines()
+    stack: list[tuple[int, str]] = []
+    found = set()
+    for i, line in enumerate(lines):
+        m = re.match(r"^(\s*)([A-Za-z0-9_]+):(\s*)([^#\n]*?)(\s*)(#.*)?$", line)
+        if not m or line.lstrip().startswith("#"):
+            continue
+        indent = len(m.group(1))
+        while stack and stack[-1][0] >= indent:
+            stack.pop()
+        key = ".".join([s for _, s in stack] + [m.group(2)])
+        if not m.group(4):
+            stack.append((indent, m.group(2)))
+            continue
+        if key in fitted:
+            v = fitted[key]
+            sig = f" +- {v.sigma:.3g}" if math.isfinite(v.sigma) else ""
+            comment = (m.group(6) or "#").lstrip("#").strip()
+            lines[i] = f"{m.group(1)}{m.group(2)}: {v.value:.6g}  # FIT{sig} (was {v.start:.6g}: {comment})"
+            found.add(key)
+    if found != set(fitted):
+        return None
+    return "\n".join(lines) + "\n"
+
+
+def plot_fit(res: FitResult, measured: Measured | None, out: Path) -> Path:
+    """Before/after: measured, start and fitted simulation, LH and RH."""
+    from .plots import plt, _save
+
+    shift_before = res.extra_start[0] if res.extra_start else 0.0
+    shift_after = res.extra_end[0] if res.extra_end else 0.0
+    fig, ax = plt.subplots(2, 1, figsize=(9, 6.5), sharex=True)
+    for i, (side, elem) in enumerate(SIDES):
+        if measured is not None:
+            ax[i].plot(measured.time_s, getattr(measured, f"{side}_nm"), color="k", lw=1.0, label="measured")
+        ax[i].plot(res.before.t + shift_before, res.before.torque(elem), color="0.55", ls="--", lw=1.0,
+                   label="before (start values)")
+        ax[i].plot(res.after.t + shift_after, res.after.torque(elem), color="C3", lw=1.1, label="after (fitted)")
+        b, a = res.metrics_before[side], res.metrics_after[side]
+        ax[i].set_title(f"{side.upper()}: peak {b['peak_measured_nm']:.0f} measured, {b['peak_simulated_nm']:.0f} "
+                        f"before, {a['peak_simulated_nm']:.0f} N m after", fontsize=9)
+        ax[i].set_ylabel("torque [N m]")
+        ax[i].grid(alpha=0.3)
+        ax[i].legend(loc="best", fontsize=8)
+    if measured is not None:
+        ax[1].set_xlim(float(measured.time_s[0]), float(measured.time_s[-1]))
+    ax[1].set_xlabel("time [s] (measurement's time axis)")
+    return _save(fig, Path(out) / "calibration.png")
