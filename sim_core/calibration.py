@@ -23,7 +23,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from scipy.optimize import least_squares
 
-from .history import History, oscillation_frequency_hz
+from .history import WFT_SAMPLE_S, History, crest_index, read_trace, transducer_samples
 from .params import ParameterError, VehicleModel, to_dict
 from .scenario import Scenario
 from .validation import Measured, compare_side
@@ -31,6 +31,7 @@ from .validation import Measured, compare_side
 SIDES = (("lh", "driveshaft_lh"), ("rh", "driveshaft_rh"))
 DIFF_STEP = 2e-3  # relative finite-difference step: well above the integrator's noise floor
 DEFAULT_SPAN = 4.0  # default bounds: start / 4 .. start x 4
+RECORD_S = 1e-4  # simulation record: fine enough that sampling it adds no error
 
 
 class FitError(ValueError):
@@ -154,92 +155,43 @@ class TraceObjective:
 
     Residuals, each side: the history error at every measured sample over the peak
     magnitude and sqrt(samples) (their squares sum to (RMS / peak)^2); the relative
-    error of the peak; the relative error of the frequency of the 1.5 cycles after the
-    peak (``oscillation_frequency_hz``). Peak and frequency are read off both traces
-    alike: the simulation sampled at the measured times, both low-passed at
-    ``SMOOTH_HZ`` (a noisy maximum overstates a peak by about two noise sigmas).
+    error of the peak; the relative error of the frequency after it. Peak and frequency
+    are read off both traces alike (``read_trace``), the simulation sampled at the
+    measured times. The time offset between the two is fitted as well.
     """
 
-    SMOOTH_HZ = 30.0
-    ANTI_ALIAS_HZ = 60.0  # on the simulation before it is sampled at the measured times
-    CREST_S = 0.01  # half-width of the parabola fitted to the crest of a peak
     PEAK_WEIGHT = 1.0  # on the relative peak error, as on (RMS / peak) of the history
-    FREQUENCY_WEIGHT = 1.0
+    FREQUENCY_WEIGHT = 1.0  # on the relative frequency error
 
     def __init__(self, measured: Measured, max_shift_s: float = 0.2) -> None:
         self.measured = measured
+        self.t = measured.time_s
         self.max_shift_s = max_shift_s
         self.meas = {side: getattr(measured, f"{side}_nm") for side, _ in SIDES}
-        self.read_meas = {side: self._read(self.meas[side]) for side, _ in SIDES}
-        self.crest = {side: self._crest_index(self.meas[side]) for side, _ in SIDES}
+        self.crest = {side: crest_index(self.t, self.meas[side]) for side, _ in SIDES}
+        self.read_meas = {side: read_trace(self.t, self.meas[side]) for side, _ in SIDES}
         for side, _ in SIDES:
             if self.read_meas[side][0] == 0.0:
                 raise FitError(f"{measured.source}: the {side.upper()} torque is zero throughout")
         self.extras: tuple[Extra, ...] = ()
 
-    def _read(self, y: np.ndarray, near: int | None = None) -> tuple[float, float]:
-        """(peak, frequency after it) of a trace at the measured sample times.
-
-        The peak is the vertex of a parabola fitted to the low-passed crest over
-        +-CREST_S (unbiased by noise, where the largest noisy sample is not). ``near``
-        fixes the crest's sample (the measured one): the read-out of the simulation then
-        moves smoothly with the parameters instead of jumping a sample at a time.
-        """
-        t = self.measured.time_s
-        dt = float(np.median(np.diff(t)))
-        ys = self._smooth(y)
-        w = max(int(round(self.CREST_S / dt)), 2)
-        i = int(np.argmax(np.abs(ys)))
-        if near is not None and abs(i - near) <= w // 2:
-            i = near
-        sign = float(np.sign(ys[i]) or 1.0)
-        lo, hi = max(i - w, 0), min(i + w + 1, ys.size)
-        c = np.polyfit(t[lo:hi] - t[i], ys[lo:hi], 2)
-        t_v = -c[1] / (2 * c[0]) if c[0] * sign < 0 else 0.0
-        t_v = min(max(t_v, t[lo] - t[i]), t[hi - 1] - t[i])
-        return float(np.polyval(c, t_v)), oscillation_frequency_hz(t, y, float(t[i]), sign)
-
-    def _smooth(self, y: np.ndarray) -> np.ndarray:
-        from scipy.signal import butter, filtfilt
-
-        dt = float(np.median(np.diff(self.measured.time_s)))
-        b, a = butter(2, min(self.SMOOTH_HZ * 2 * dt, 0.99))
-        return filtfilt(b, a, y)
-
-    def _crest_index(self, y: np.ndarray) -> int:
-        return int(np.argmax(np.abs(self._smooth(y))))
-
     def duration_s(self) -> float:
-        return float(self.measured.time_s[-1]) + self.max_shift_s + 0.05
-
-    def record_interval_s(self) -> float:
-        return 1e-4  # fine enough that sampling it at the measured times adds no error
+        return float(self.t[-1]) + self.max_shift_s + 0.05
 
     def start(self, h: History) -> None:
-        """Initial alignment from the base simulation (grid search, as `validate`)."""
-        shifts = [compare_side(h.t, h.torque(elem), self.measured.time_s, self.meas[side],
+        """Initial alignment from the start simulation (grid search, as `validate`)."""
+        shifts = [compare_side(h.t, h.torque(elem), self.t, self.meas[side],
                                self.max_shift_s).alignment_shift_s for side, elem in SIDES]
         s0 = float(np.mean(shifts))
         self.extras = (Extra("time_shift_s", s0, s0 - 0.05, s0 + 0.05, 0.01),)
 
-    def _sim(self, h: History, elem: str, shift: float) -> np.ndarray:
-        """The simulated torque at the measured sample times (shifted), low-passed first
-        as an acquisition's anti-alias filter would: the gear rattle's kHz ripple, whose
-        phase jumps with every parameter change, would otherwise alias into the samples
-        and make the objective rough."""
-        from scipy.signal import butter, filtfilt
-
-        dt = float(np.median(np.diff(h.t)))
-        b, a = butter(2, min(self.ANTI_ALIAS_HZ * 2 * dt, 0.99))
-        return np.interp(self.measured.time_s - shift, h.t, filtfilt(b, a, h.torque(elem)))
-
     def residuals(self, h: History, extra: Sequence[float]) -> np.ndarray:
-        n = self.measured.time_s.size
+        n = self.t.size
         parts = []
         for side, elem in SIDES:
-            y_sim = self._sim(h, elem, extra[0])
+            y_sim = transducer_samples(h, elem, self.t, extra[0])
             pm, fm = self.read_meas[side]
-            ps, fs = self._read(y_sim, self.crest[side])
+            ps, fs = read_trace(self.t, y_sim, self.crest[side])
             parts.append((y_sim - self.meas[side]) / (abs(pm) * math.sqrt(n)))
             parts.append([self.PEAK_WEIGHT * (ps - pm) / abs(pm)])
             if math.isfinite(fm):
@@ -254,8 +206,8 @@ class TraceObjective:
         and frequency read-outs are repeated on the fitted trace plus that much white
         noise (Monte Carlo), since they are not simple sums of samples.
         """
-        n = self.measured.time_s.size
-        sims = {side: self._sim(h, elem, extra[0]) for side, elem in SIDES}
+        n = self.t.size
+        sims = {side: transducer_samples(h, elem, self.t, extra[0]) for side, elem in SIDES}
         rss = sum(float(np.sum((sims[side] - self.meas[side]) ** 2)) for side, _ in SIDES)
         sigma_n = math.sqrt(rss / max(2 * n - n_fitted, 1))
         rng = np.random.default_rng(0)
@@ -263,7 +215,7 @@ class TraceObjective:
         for side, _ in SIDES:
             pm, fm = self.read_meas[side]
             var.append(np.full(n, (sigma_n / (abs(pm) * math.sqrt(n))) ** 2))
-            reads = np.array([self._read(sims[side] + rng.normal(0.0, sigma_n, n), self.crest[side])
+            reads = np.array([read_trace(self.t, sims[side] + rng.normal(0.0, sigma_n, n), self.crest[side])
                               for _ in range(replicas)])
             var.append([(self.PEAK_WEIGHT * np.std(reads[:, 0]) / abs(pm)) ** 2])
             if math.isfinite(fm):
@@ -273,9 +225,9 @@ class TraceObjective:
     def metrics(self, h: History, extra: Sequence[float]) -> dict[str, dict[str, float]]:
         out = {}
         for side, elem in SIDES:
-            y_sim = self._sim(h, elem, extra[0])
+            y_sim = transducer_samples(h, elem, self.t, extra[0])
             pm, fm = self.read_meas[side]
-            ps, fs = self._read(y_sim, self.crest[side])
+            ps, fs = read_trace(self.t, y_sim, self.crest[side])
             out[side] = {"peak_measured_nm": pm, "peak_simulated_nm": ps, "frequency_measured_hz": fm,
                          "frequency_simulated_hz": fs,
                          "rms_error_nm": float(np.sqrt(np.mean((y_sim - self.meas[side]) ** 2)))}
@@ -283,7 +235,8 @@ class TraceObjective:
 
 
 class TargetObjective:
-    """Published figures only: LH/RH peak torque and the frequency after the peak."""
+    """Published figures only: LH/RH peak torque and the frequency after the peak, read
+    off the simulation as off a wheel-force transducer's 1 kHz record (``read_trace``)."""
 
     extras: tuple[Extra, ...] = ()
 
@@ -291,12 +244,10 @@ class TargetObjective:
         self.peaks = {"lh": peak_lh_nm, "rh": peak_rh_nm}
         self.frequency_hz = frequency_hz
         self._duration_s = duration_s
+        self.t = np.arange(0.0, duration_s, WFT_SAMPLE_S)
 
     def duration_s(self) -> float:
         return self._duration_s
-
-    def record_interval_s(self) -> float:
-        return 1e-4
 
     def start(self, h: History) -> None:
         pass
@@ -304,23 +255,21 @@ class TargetObjective:
     def metrics(self, h: History, extra: Sequence[float] = ()) -> dict[str, dict[str, float]]:
         out = {}
         for side, elem in SIDES:
-            pk = h.peak(elem)
-            out[side] = {"peak_measured_nm": self.peaks[side], "peak_simulated_nm": pk.torque_nm,
-                         "frequency_measured_hz": self.frequency_hz,
-                         "frequency_simulated_hz": oscillation_frequency_hz(
-                             h.t, h.torque(elem), pk.time_s, float(np.sign(pk.torque_nm) or 1.0))}
+            ps, fs = read_trace(self.t, transducer_samples(h, elem, self.t))
+            out[side] = {"peak_measured_nm": self.peaks[side], "peak_simulated_nm": ps,
+                         "frequency_measured_hz": self.frequency_hz, "frequency_simulated_hz": fs}
         return out
-
-    def residual_variance(self, h: History, extra: Sequence[float], n_fitted: int) -> None:
-        return None  # exact figures: no measurement noise to propagate
 
     def residuals(self, h: History, extra: Sequence[float] = ()) -> np.ndarray:
         r = []
-        for side, m in self.metrics(h).items():
+        for m in self.metrics(h).values():
             r.append((m["peak_simulated_nm"] - m["peak_measured_nm"]) / m["peak_measured_nm"])
             f = m["frequency_simulated_hz"]
             r.append((f - self.frequency_hz) / self.frequency_hz if math.isfinite(f) else 1.0)
         return np.array(r)
+
+    def residual_variance(self, h: History, extra: Sequence[float], n_fitted: int) -> None:
+        return None  # exact figures: no measurement noise to carry to the fitted values
 
 
 # -- the fit -------------------------------------------------------------------------------
@@ -385,7 +334,7 @@ def fit(params: VehicleModel, keys: Sequence[FitKey], objective: TraceObjective 
         scenario: Scenario, *, max_evaluations: int = 200, progress: Callable[[str], None] | None = None,
         xtol: float = 1e-6, ftol: float = 1e-8) -> FitResult:
     """Least-squares fit of ``keys`` to ``objective`` on ``scenario`` (bounded trust region)."""
-    sc = scenario.replace(duration_s=objective.duration_s(), record_interval_s=objective.record_interval_s())
+    sc = scenario.replace(duration_s=objective.duration_s(), record_interval_s=RECORD_S)
     before = _simulate(params, sc)
     objective.start(before)
     extras = objective.extras

@@ -12,6 +12,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scenario", default="snap_start",
                    help="built-in scenario name or YAML file (built in: snap_start, snap_start_reverse, rolling_back_drop)")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration")
+    p.add_argument("--targets", choices=("paper", "measured"),
+                   help="targets table of the nominal snap-start: the paper's, or the study's measured test car "
+                        "(default: measured for --params measured_car, else paper)")
     p.add_argument("--out", metavar="DIR", help="write PNG plots and the histories (CSV) here")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_simulate)
@@ -73,7 +76,7 @@ def _emit(args: argparse.Namespace, payload: dict, text: str, files: list[str]) 
 # -- simulate --------------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .batch import simulate
-    from .report import peak_table_text, targets, targets_table_text
+    from .report import default_targets, measured_targets, peak_table_text, targets, targets_table_text
     from .scenario import load_scenario
 
     params = params_from_args(args)
@@ -84,7 +87,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         scenario = scenario.replace(duration_s=args.duration)
     history = simulate(scenario, params)
     summary = history.summary()
-    checks = targets(history) if scenario.name == "snap_start" else []
+    which = args.targets or default_targets(params)
+    checks = []
+    if scenario.name == "snap_start":
+        checks = measured_targets(history) if which == "measured" else targets(history)
     d = out_dir(args)
     files = []
     if d is not None:
@@ -96,11 +102,14 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         files.append(str(plot_modes(modes(params), d)))
     summary["scenario"] = scenario.name
     summary["targets"] = [c.as_dict() for c in checks]
+    summary["targets_table"] = which if checks else None
     text = [f"scenario: {scenario.name} ({scenario.gear} gear, {scenario.duration_s:g} s, "
             f"engine held at {scenario.engine_speed_rpm:g} r/min, clamp ramp {scenario.clamp_ramp_s:g} s)",
             f"parameters: {params.name} ({params.source})\n", peak_table_text(history)]
     if checks:
-        text += ["\npaper vs this model (nominal snap-start targets)\n", targets_table_text(checks)]
+        title = ("measured test car vs this model (the study's wheel-force-transducer figures)" if which == "measured"
+                 else "paper vs this model (nominal snap-start targets)")
+        text += [f"\n{title}\n", targets_table_text(checks, "measured" if which == "measured" else "paper")]
     return _emit(args, summary, "\n".join(text), files)
 
 

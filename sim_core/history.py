@@ -286,3 +286,53 @@ def oscillation_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, sign: floa
     shift = np.divide(0.5 * (ym - yp), den, out=np.zeros_like(den), where=den != 0)
     times = (idx + shift) * dt
     return float(half_cycles / (2.0 * (times[-1] - times[0])))
+
+
+# -- reading a trace as off a wheel-force transducer ----------------------------------------
+SMOOTH_HZ = 30.0  # traces are low-passed before their peak is read
+ANTI_ALIAS_HZ = 60.0  # on the simulation before it is sampled at the measurement's times
+CREST_S = 0.01  # half-width of the parabola fitted to the crest of a peak
+WFT_SAMPLE_S = 1e-3  # a wheel-force transducer's sample interval, for published figures
+
+
+def _low_pass(t: np.ndarray, y: np.ndarray, hz: float) -> np.ndarray:
+    from scipy.signal import butter, filtfilt
+
+    b, a = butter(2, min(hz * 2 * float(np.median(np.diff(t))), 0.99))
+    return filtfilt(b, a, y)
+
+
+def transducer_samples(h: "History", elem: str, t: np.ndarray, shift_s: float = 0.0) -> np.ndarray:
+    """A simulated torque as an acquisition would record it at times ``t`` (shifted):
+    anti-alias low-passed first, since the gear rattle's kHz ripple, whose phase jumps
+    with every parameter change, would otherwise alias into the samples and make the
+    objective rough."""
+    return np.interp(t - shift_s, h.t, _low_pass(h.t, h.torque(elem), ANTI_ALIAS_HZ))
+
+
+def crest_index(t: np.ndarray, y: np.ndarray) -> int:
+    return int(np.argmax(np.abs(_low_pass(t, y, SMOOTH_HZ))))
+
+
+def read_trace(t: np.ndarray, y: np.ndarray, near: int | None = None) -> tuple[float, float]:
+    """(peak, frequency after it) of a sampled trace: how `driveline calibrate` reads a
+    measured and a simulated trace alike, and the measured car's targets are read.
+
+    The peak is the vertex of a parabola through the low-passed crest over +-CREST_S,
+    unbiased by noise where the largest noisy sample is not; the frequency is that of
+    the 1.5 cycles after it (``oscillation_frequency_hz``). ``near`` pins the crest to
+    a sample (the measured one), so that the reading of a simulation moves smoothly with
+    the parameters instead of jumping a sample at a time.
+    """
+    dt = float(np.median(np.diff(t)))
+    ys = _low_pass(t, y, SMOOTH_HZ)
+    w = max(int(round(CREST_S / dt)), 2)
+    i = int(np.argmax(np.abs(ys)))
+    if near is not None and abs(i - near) <= w // 2:
+        i = near
+    sign = float(np.sign(ys[i]) or 1.0)
+    lo, hi = max(i - w, 0), min(i + w + 1, ys.size)
+    c = np.polyfit(t[lo:hi] - t[i], ys[lo:hi], 2)
+    t_v = -c[1] / (2 * c[0]) if c[0] * sign < 0 else 0.0
+    t_v = min(max(t_v, t[lo] - t[i]), t[hi - 1] - t[i])
+    return float(np.polyval(c, t_v)), oscillation_frequency_hz(t, y, float(t[i]), sign)

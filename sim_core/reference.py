@@ -6,6 +6,9 @@ none of its code: deflections are ``G @ phi`` with the gradient matrix of the li
 model, torques go back through ``G.T``, the clamp load is the ideal continuous ramp.
 Used by the tests (RK4 vs solve_ivp) and by the benchmark (speed baseline).
 Valid while the clutch slips or sticks without re-slip; meant for short windows.
+With tyre slip on (a ``tyre_road`` section) the state carries the vehicle's half-masses,
+the tread deflections and the pitch load transfer too; the brush model is written here
+in its textbook polynomial form, the kernel in a factored one.
 """
 from __future__ import annotations
 
@@ -28,16 +31,19 @@ class ReferenceResult:
     element_torque_nm: np.ndarray  # (samples, N_ELEM)
     speed_rad_s: np.ndarray  # (samples, N_DOF)
     nfev: int
+    vehicle_speed_m_s: np.ndarray | None = None  # (samples, 2) LH, RH; tyre slip only
 
 
 class ReferenceModel:
-    """Right-hand side f(t, y) of the driveline in matrix form (y = [phi, omega, gov])."""
+    """Right-hand side f(t, y) of the driveline in matrix form: y = [phi, omega, gov],
+    with tyre slip also [v_LH, v_RH, u_LH, u_RH, dFz, dFz/dt] (see kernel.py)."""
 
     def __init__(self, m: VehicleModel, scenario: Scenario) -> None:
         self.m, self.sc = m, scenario
         lm = linear_model(m, scenario.gear)
         self.G = lm.gradient
-        self.J = inertias(m)
+        self.slip = m.tyre_road is not None
+        self.J = inertias(m, vehicle_in_wheels=not self.slip)
         _, self.k, self.lash = element_arrays(m, scenario.gear)
         self.c = modes(m, "first").element_damping_nm_s_per_rad
         self.dmp_x, self.dmp_t = damper_table(m)
@@ -56,6 +62,28 @@ class ReferenceModel:
         self.idle_w = idle_w
         self.idle_ff = (e.friction_torque_nm + e.friction_nm_per_rad_s * idle_w) / float(
             np.interp(idle_w, self.fl_w, self.fl_t))
+        if self.slip:
+            tr = m.tyre_road
+            cos_a = math.cos(math.radians(v.grade_deg))
+            self.fz0 = np.array([tr.left.static_wheel_load_n, tr.right.static_wheel_load_n]) * cos_a
+            self.kappa_peak = np.array([tr.left.peak_slip_ratio, tr.right.peak_slip_ratio])
+            self.m_side = 0.5 * v.mass_kg
+            self.transfer_per_accel = v.mass_kg * tr.cg_height_m / tr.wheelbase_m  # m h / L
+            self.w_pitch = 2 * math.pi * tr.pitch_frequency_hz
+
+    def brush_force(self, kappa: np.ndarray, fz: np.ndarray) -> np.ndarray:
+        """Brush model, textbook form: Fx = C k - (C k)|C k| / (3 mu Fz) + (C k)^3 / (27 (mu Fz)^2)
+        below the sliding slip 3 mu Fz / C, mu Fz beyond; C = 3 mu Fz / peak slip."""
+        mu_fz = self.m.tyre_road.road_mu * fz
+        ck = 3.0 * mu_fz / self.kappa_peak * kappa
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = ck - ck * np.abs(ck) / (3.0 * mu_fz) + ck**3 / (27.0 * mu_fz**2)
+        return np.where(np.abs(kappa) < self.kappa_peak, np.nan_to_num(f), mu_fz * np.sign(kappa))
+
+    def road_force(self, v: np.ndarray) -> np.ndarray:
+        vv = self.m.vehicle
+        rel = v - vv.headwind_m_s
+        return self.roll * np.clip(v / vv.standstill_speed_m_s, -1.0, 1.0) + self.aero * rel * np.abs(rel) + self.grade
 
     def clamp(self, t: float) -> float:
         s = self.sc
@@ -109,15 +137,28 @@ class ReferenceModel:
         torque[0] += t_eng - t_cl
         torque[1] += t_cl
         R = m.vehicle.tyre_radius_m
-        for i in (N_DOF - 2, N_DOF - 1):
-            v = w[i] * R
-            rel = v - m.vehicle.headwind_m_s
-            f = self.roll * min(max(v / m.vehicle.standstill_speed_m_s, -1.0), 1.0) + self.aero * rel * abs(rel) + self.grade
-            torque[i] -= f * R
+        belts = [N_DOF - 2, N_DOF - 1]
+        contact = []
+        if self.slip:
+            v, u, dfz, dfz_rate = y[2 * N_DOF + 1:2 * N_DOF + 3], y[2 * N_DOF + 3:2 * N_DOF + 5], y[-2], y[-1]
+            sigma = m.tyre_road.tread_relaxation_length_m
+            fz = np.maximum(self.fz0 - 0.5 * dfz, 0.0)
+            kappa = u / sigma
+            fx = self.brush_force(kappa, fz)
+            v_roll = w[belts] * R
+            du = (v_roll - v) - np.maximum(np.abs(v), np.abs(v_roll)) * kappa
+            dv = (fx - self.road_force(v)) / self.m_side
+            torque[belts] -= fx * R
+            accel = float(np.mean(dv))
+            ddfz = self.w_pitch**2 * (self.transfer_per_accel * accel - dfz) \
+                - 2 * m.tyre_road.pitch_damping_ratio * self.w_pitch * dfz_rate
+            contact = [dv, du, [dfz_rate, ddfz]]
+        else:
+            torque[belts] -= self.road_force(w[belts] * R) * R
         err = self.gov_w - w1
         integrate = not ((err > 0 and (gi >= 1 or u_gov >= 1 or self.sc.throttle < u_gov)) or (err < 0 and (gi <= 0 or u_gov <= 0)))
         dgi = e.governor_integral_gain_per_rad * err if integrate else 0.0
-        return np.concatenate([w, torque / self.J, [dgi]])
+        return np.concatenate([w, torque / self.J, [dgi], *contact])
 
     def initial_state(self) -> np.ndarray:
         m, s = self.m, self.sc
@@ -127,7 +168,8 @@ class ReferenceModel:
         wo = ww * m.final_drive.ratio
         wi = wo * gear_ratio(m, s.gear)
         w = np.array([s.engine_speed_rpm * RPM, wi, wi, wo, wo, wo, ww] + [ww] * 6)
-        return np.concatenate([np.zeros(N_DOF), w, [steady_throttle(m, s.engine_speed_rpm)]])
+        contact = [s.vehicle_speed_m_s] * 2 + [0.0] * 4 if self.slip else []
+        return np.concatenate([np.zeros(N_DOF), w, [steady_throttle(m, s.engine_speed_rpm)], contact])
 
 
 def solve_reference(m: VehicleModel, scenario: Scenario, t_end_s: float, *, dt_out_s: float = 1e-4,
@@ -140,5 +182,6 @@ def solve_reference(m: VehicleModel, scenario: Scenario, t_end_s: float, *, dt_o
         raise RuntimeError(f"solve_ivp failed: {sol.message}")
     y = sol.y.T
     torques = np.array([model.element_torques(row[:N_DOF], row[N_DOF:2 * N_DOF]) for row in y])
-    return ReferenceResult(sol.t, torques, y[:, N_DOF:2 * N_DOF], sol.nfev)
+    v = y[:, 2 * N_DOF + 1:2 * N_DOF + 3] if model.slip else None
+    return ReferenceResult(sol.t, torques, y[:, N_DOF:2 * N_DOF], sol.nfev, v)
 

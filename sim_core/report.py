@@ -98,6 +98,58 @@ def targets(h: History, md: Modes | None = None) -> list[TargetCheck]:
     return out
 
 
+# the study's wheel-force-transducer figures of its test car (spec: Targets)
+MEASURED_CAR = {"peak_lh_nm": 1885.0, "peak_rh_nm": 1911.0, "frequency_hz": 9.0, "wheel_speed_rad_s": 17.3}
+TARGET_SETS = ("paper", "measured")
+
+
+def default_targets(params) -> str:
+    """Which targets table a parameter set is checked against: the built-in measured car
+    against the test car's measured figures, everything else against the paper's."""
+    from pathlib import Path
+
+    from .params import builtin_params_path
+
+    try:
+        same = Path(params.source).resolve() == builtin_params_path("measured_car").resolve()
+    except OSError:
+        same = False
+    return "measured" if same else "paper"
+
+
+def measured_targets(h: History) -> list[TargetCheck]:
+    """The test car's measured figures, read off the run as off its transducers: the
+    driveshaft torques sampled at 1 kHz (anti-alias filtered), peak and the frequency
+    of the 1.5 cycles after it as ``history.read_trace`` reads them."""
+    from .history import WFT_SAMPLE_S, read_trace, transducer_samples
+
+    t = np.arange(0.0, float(h.t[-1]), WFT_SAMPLE_S)
+    read = {side: read_trace(t, transducer_samples(h, f"driveshaft_{side}", t)) for side in ("lh", "rh")}
+    (lh, f_lh), (rh, f_rh) = read["lh"], read["rh"]
+    tgt = MEASURED_CAR
+    s = h.summary()
+    out = [
+        TargetCheck("peak LH driveshaft torque", f"{tgt['peak_lh_nm']:.0f} N m",
+                    f"{lh:.0f} N m ({(lh / tgt['peak_lh_nm'] - 1) * 100:+.1f} %)", "+-3 %",
+                    bool(abs(lh / tgt["peak_lh_nm"] - 1) <= 0.03)),
+        TargetCheck("peak RH driveshaft torque", f"{tgt['peak_rh_nm']:.0f} N m (RH > LH)",
+                    f"{rh:.0f} N m ({(rh / tgt['peak_rh_nm'] - 1) * 100:+.1f} %)", "+-3 %, RH > LH",
+                    bool(abs(rh / tgt["peak_rh_nm"] - 1) <= 0.03 and rh > lh)),
+        TargetCheck("dominant oscillation after the peak", f"~{tgt['frequency_hz']:.0f} Hz",
+                    f"{f_lh:.2f} / {f_rh:.2f} Hz LH/RH (1.5 cycles after the peak)", "+-10 %",
+                    all(abs(f / tgt["frequency_hz"] - 1) <= 0.10 for f in (f_lh, f_rh))),
+    ]
+    ws = s["wheel_speed_final_rad_s"]
+    wmean = 0.5 * (ws["lh"] + ws["rh"])
+    lock = s["clutch_lockup_time_s"]
+    locked = lock is not None and s["clutch_breakaways_after_lockup"] == 0
+    out.append(TargetCheck("wheel speed after lock-up", f"~{tgt['wheel_speed_rad_s']} rad/s (engine 2400 r/min)",
+                           f"{wmean:.2f} rad/s, " + (f"locked at {lock:.3f} s" if lock is not None else "never locks"),
+                           "+-2 %, clutch locked",
+                           bool(locked and abs(wmean / tgt["wheel_speed_rad_s"] - 1) <= 0.02)))
+    return out
+
+
 def _motion_start_s(h: History, speed_m_s: float = 0.01) -> float:
     v = 0.5 * (np.abs(h.speed("J10L")) + np.abs(h.speed("J10R"))) * h.params.vehicle.tyre_radius_m
     v0 = v[0]
@@ -105,8 +157,8 @@ def _motion_start_s(h: History, speed_m_s: float = 0.01) -> float:
     return float(h.t[moving[0]]) if moving.size else math.nan
 
 
-def targets_table_text(checks: list[TargetCheck]) -> str:
-    cols = [("quantity", [c.quantity for c in checks]), ("paper", [c.paper for c in checks]),
+def targets_table_text(checks: list[TargetCheck], reference: str = "paper") -> str:
+    cols = [("quantity", [c.quantity for c in checks]), (reference, [c.paper for c in checks]),
             ("this model", [c.model for c in checks]), ("tolerance", [c.tolerance for c in checks])]
     widths = [max(len(h), *(len(v) for v in vals)) for h, vals in cols]
     head = " ".join(f"{h:<{w}}" for (h, _), w in zip(cols, widths)) + " met"
