@@ -23,7 +23,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .layout import ELEMENTS, N_DOF, N_ELEM
+from .layout import ELEMENTS, N_DOF, N_ELEM, TYRE_ELEMENTS
 
 # Why the decorators look like this (measured with bench/bench_sim.py):
 # - error_model="numpy": no ZeroDivisionError checks, so no exception status to test
@@ -109,7 +109,7 @@ CH_FZ = CH_KAPPA + 2  # wheel load LH/RH [N] (no slip: half the vehicle's weight
 CH_EN_TYRE = CH_FZ + 2  # contact-patch work [J]
 N_CH = CH_EN_TYRE + 1
 
-# aux outputs of one right-hand-side evaluation
+# aux outputs of one right-hand-side evaluation (A_FX_L .. A_FZ_R: written when the tyres may slip)
 (A_CLUTCH, A_SLIP, A_CAPK, A_CAPS, A_STUCK, A_TE, A_THR, A_TDRV,
  A_FX_L, A_FX_R, A_KAPPA_L, A_KAPPA_R, A_FZ_L, A_FZ_R) = range(14)
 N_AUX = 14
@@ -342,13 +342,7 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
         t_rdl = _road_torque(w10l, p)
         t_rdr = _road_torque(w10r, p)
         road_power = t_rdl * w10l + t_rdr * w10r
-        fxl = t_tyl / R
-        fxr = t_tyr / R
-        kl = 0.0
-        kr = 0.0
-        fzl = p[SC_FZ_L]
-        fzr = p[SC_FZ_R]
-        dx[X_V] = 0.0  # the contact states are not used
+        dx[X_V] = 0.0  # the contact states are not used (nor the aux contact entries)
         dx[X_V + 1] = 0.0
         dx[X_U] = 0.0
         dx[X_U + 1] = 0.0
@@ -383,6 +377,12 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
         dx[X_DFZ] = dfz_rate
         dx[X_DFZ_RATE] = p[SC_PITCH_W2] * (p[SC_LT_GAIN] * 0.5 * (dvl + dvr) - dfz) - p[SC_PITCH_2ZW] * dfz_rate
         dx[X_EN_TYRE] = fxl * (vrl - vl) + fxr * (vrr - vr)
+        aux[A_FX_L] = fxl
+        aux[A_FX_R] = fxr
+        aux[A_KAPPA_L] = kl
+        aux[A_KAPPA_R] = kr
+        aux[A_FZ_L] = fzl
+        aux[A_FZ_R] = fzr
 
     # --- equations of motion: J * dw/dt = sum of torques ----------------------------------
     for i in range(N_DOF):
@@ -437,12 +437,6 @@ def deriv(x, dx, clamp_n, throttle, p, elem_t, aux):
     aux[A_TE] = t_eng
     aux[A_THR] = u
     aux[A_TDRV] = t_drv
-    aux[A_FX_L] = fxl
-    aux[A_FX_R] = fxr
-    aux[A_KAPPA_L] = kl
-    aux[A_KAPPA_R] = kr
-    aux[A_FZ_L] = fzl
-    aux[A_FZ_R] = fzr
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
@@ -467,17 +461,25 @@ def _record(rec, row, t, x, k1, p, elem_t, aux):
     for i in range(4):
         rec[row, CH_EN + i] = x[X_EN + i]
     if p[SC_SLIP] == 0.0:
-        rec[row, CH_VEH] = x[X_W + 11] * p[SC_R]
-        rec[row, CH_VEH + 1] = x[X_W + 12] * p[SC_R]
+        # rolling without slip: the car moves with the belts, the tyre force is the tyre torque / R
+        R = p[SC_R]
+        rec[row, CH_VEH] = x[X_W + 11] * R
+        rec[row, CH_VEH + 1] = x[X_W + 12] * R
+        rec[row, CH_FX] = elem_t[TYRE_ELEMENTS[0]] / R
+        rec[row, CH_FX + 1] = elem_t[TYRE_ELEMENTS[1]] / R
+        rec[row, CH_KAPPA] = 0.0
+        rec[row, CH_KAPPA + 1] = 0.0
+        rec[row, CH_FZ] = p[SC_FZ_L]
+        rec[row, CH_FZ + 1] = p[SC_FZ_R]
     else:
         rec[row, CH_VEH] = x[X_V]
         rec[row, CH_VEH + 1] = x[X_V + 1]
-    rec[row, CH_FX] = aux[A_FX_L]
-    rec[row, CH_FX + 1] = aux[A_FX_R]
-    rec[row, CH_KAPPA] = aux[A_KAPPA_L]
-    rec[row, CH_KAPPA + 1] = aux[A_KAPPA_R]
-    rec[row, CH_FZ] = aux[A_FZ_L]
-    rec[row, CH_FZ + 1] = aux[A_FZ_R]
+        rec[row, CH_FX] = aux[A_FX_L]
+        rec[row, CH_FX + 1] = aux[A_FX_R]
+        rec[row, CH_KAPPA] = aux[A_KAPPA_L]
+        rec[row, CH_KAPPA + 1] = aux[A_KAPPA_R]
+        rec[row, CH_FZ] = aux[A_FZ_L]
+        rec[row, CH_FZ + 1] = aux[A_FZ_R]
     rec[row, CH_EN_TYRE] = x[X_EN_TYRE]
 
 
@@ -491,12 +493,13 @@ def advance(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row):
     the final state (the live output). Returns the number of steps taken (fewer
     than asked only if the state diverged).
     """
-    nx = x.shape[0]
-    k1 = np.empty(nx)
-    k2 = np.empty(nx)
-    k3 = np.empty(nx)
-    k4 = np.empty(nx)
-    xt = np.empty(nx)
+    # the contact states only move when the tyres may slip: leave them out of the sums otherwise
+    nx = N_X if p[SC_SLIP] != 0.0 else X_V
+    k1 = np.empty(N_X)
+    k2 = np.empty(N_X)
+    k3 = np.empty(N_X)
+    k4 = np.empty(N_X)
+    xt = x.copy()  # the contact entries keep the state's values when they are not integrated
     elem_t = np.empty(N_ELEM)
     scratch_t = np.empty(N_ELEM)
     aux = np.empty(N_AUX)

@@ -5,7 +5,7 @@ import pytest
 import yaml
 
 from sim_core import ParameterError, load_params, reference_vehicle_path
-from sim_core.params import parse_override, to_dict
+from sim_core.params import builtin_params, builtin_params_path, parse_override, to_dict
 from sim_core.scenario import from_mapping, load_scenario
 
 
@@ -13,6 +13,9 @@ def write(tmp_path, raw, name="vehicle.yaml"):
     p = tmp_path / name
     p.write_text(yaml.safe_dump(raw))
     return p
+
+
+MEASURED = yaml.safe_load(builtin_params_path("measured_car").read_text())
 
 
 @pytest.fixture()
@@ -30,8 +33,9 @@ def test_reference_vehicle_loads_and_matches_spec_ratios(params):
     assert params.left.halfshaft_stiffness_nm_per_rad > params.right.halfshaft_stiffness_nm_per_rad
 
 
-def test_every_reference_value_has_a_justification():
-    lines = reference_vehicle_path().read_text().splitlines()
+@pytest.mark.parametrize("name", ["reference_vehicle", "measured_car"])
+def test_every_builtin_value_has_a_justification(name):
+    lines = builtin_params_path(name).read_text().splitlines()
     for line in lines:
         s = line.strip()
         if ":" in s and not s.startswith("#") and not s.endswith(":") and not s.startswith("name:"):
@@ -54,6 +58,14 @@ def test_every_reference_value_has_a_justification():
     (lambda r: r["vehicle"].update(mass_kg="heavy"), "vehicle.mass_kg", "number"),
     (lambda r: r["clutch"].update(slip_torque_law="karnopp"), "clutch.slip_torque_law", "must be one of"),
     (lambda r: r["clutch"].update(slip_torque_law=1), "clutch.slip_torque_law", "expected text"),
+    (lambda r: r.update(tyre_road=dict(MEASURED["tyre_road"], left={"static_wheel_load_n": 4000.0})),
+     "tyre_road.left.peak_slip_ratio", "missing key"),
+    (lambda r: r.update(tyre_road=dict(MEASURED["tyre_road"], road_mu=-1.0)), "tyre_road.road_mu", "> 0"),
+    (lambda r: r.update(tyre_road=dict(MEASURED["tyre_road"], bogus=1.0)), "tyre_road.bogus", "unknown key"),
+    (lambda r: r.update(tyre_road=dict(MEASURED["tyre_road"], right={"static_wheel_load_n": 4000.0,
+                                                                      "peak_slip_ratio": 1.5})),
+     "tyre_road.right.peak_slip_ratio", "must be <= 1"),
+    (lambda r: r.update(tyre_road=dict(MEASURED["tyre_road"], cg_height_m=-0.5)), "tyre_road.cg_height_m", ">= 0"),
 ])
 def test_bad_parameter_files_name_key_and_file(tmp_path, raw, mutate, key, words):
     mutate(raw)
@@ -120,3 +132,27 @@ def test_scenarios_validate():
         from_mapping({"name": "x", "ramp": 0.1}, "s.yaml")
     with pytest.raises(ParameterError, match="no built-in scenario"):
         load_scenario("nope")
+
+
+def test_builtin_sets_by_name(params, tmp_path, monkeypatch):
+    assert {"reference_vehicle", "measured_car"} <= set(builtin_params())
+    m = load_params("measured_car")
+    assert m.tyre_road is not None and m.source == str(builtin_params_path("measured_car"))
+    assert load_params("reference_vehicle") == params
+    with pytest.raises(ParameterError, match="no built-in parameter set.*measured_car"):
+        load_params("measured_cars")
+    # a file of that name in the working directory wins over the built-in set
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "measured_car").write_text(reference_vehicle_path().read_text())
+    assert load_params("measured_car").tyre_road is None
+
+
+def test_tyre_road_section_is_optional_and_switchable(raw, tmp_path, params):
+    assert "tyre_road" not in raw and params.tyre_road is None  # the reference rolls without slip
+    raw["tyre_road"] = MEASURED["tyre_road"]
+    m = load_params(write(tmp_path, raw))
+    assert m.tyre_road.left.static_wheel_load_n == MEASURED["tyre_road"]["left"]["static_wheel_load_n"]
+    assert m.replace({"tyre_road": None}).tyre_road is None  # --set tyre_road=null
+    assert m.replace({"tyre_road.road_mu": 0.9}).tyre_road.road_mu == 0.9
+    with pytest.raises(ParameterError, match="no section 'tyre_road'"):
+        params.replace({"tyre_road.road_mu": 0.9})
