@@ -301,7 +301,7 @@ class FitResult:
     correlation: np.ndarray
     cost_start: float
     cost_end: float
-    nfev: int
+    nfev: int  # trial points of the least squares
     message: str
     before: History
     after: History
@@ -316,6 +316,7 @@ class FitResult:
             "parameters": [v.as_dict() for v in self.values],
             "correlation": self.correlation,
             "cost_start": self.cost_start, "cost_end": self.cost_end, "evaluations": self.nfev,
+            "simulations": len(self.history_of_cost),
             "message": self.message, "before": self.metrics_before, "after": self.metrics_after,
         }
 
@@ -356,7 +357,7 @@ def fit(params: VehicleModel, keys: Sequence[FitKey], objective: TraceObjective 
         costs.append(0.5 * float(r @ r))
         if progress is not None:
             shown = "  ".join(f"{k.key.split('.')[-1]}={v:.5g}" for k, v in zip(keys, values))
-            progress(f"evaluation {len(costs):3d}: cost {costs[-1]:.4e}  {shown}")
+            progress(f"simulation {len(costs):3d}: cost {costs[-1]:.4e}  {shown}")
         return r
 
     r0 = objective.residuals(before, [e.start for e in extras])
@@ -364,9 +365,9 @@ def fit(params: VehicleModel, keys: Sequence[FitKey], objective: TraceObjective 
     res = least_squares(residuals, x0, bounds=(lo, hi), method="trf", diff_step=DIFF_STEP,
                         x_scale=1.0, xtol=xtol, ftol=ftol, gtol=1e-10, max_nfev=max_evaluations)
     if res.status <= 0:
-        raise FitError(f"the fit did not converge within {max_evaluations} evaluations "
-                       f"(cost {cost0:.4g} -> {res.cost:.4g}): {res.message}; try fewer keys, tighter --bounds "
-                       f"or a closer --params start")
+        raise FitError(f"the fit did not converge within {max_evaluations} evaluations ({len(costs)} simulations "
+                       f"with the Jacobian's; cost {cost0:.4g} -> {res.cost:.4g}): try fewer keys, tighter --bounds, "
+                       f"a closer --params start or more --max-evaluations")
     values, extra = unpack(res.x)
     J = res.jac
     names = [k.key for k in keys] + [e.name for e in extras]
@@ -402,11 +403,16 @@ def table_text(res: FitResult) -> str:
     rows = [f"{'parameter':<40} {'start':>12} {'fitted':>12} {'+- 1 sigma':>12} {'[%]':>7}  bounds"]
     rows.append("-" * (len(rows[0]) + 24))
     for v in res.values:
-        pct = 100 * v.sigma / abs(v.value) if v.value and math.isfinite(v.sigma) else math.nan
+        # a relative sigma only for parameters: an offset near zero makes it meaningless
+        pct = f"{100 * v.sigma / abs(v.value):.2f}" if "." in v.key and v.value and math.isfinite(v.sigma) else "-"
         mark = "  (at its bound)" if v.at_bound else ""
-        rows.append(f"{v.key:<40} {v.start:>12.6g} {v.value:>12.6g} {v.sigma:>12.3g} {pct:>7.2f}  "
+        rows.append(f"{v.key:<40} {v.start:>12.6g} {v.value:>12.6g} {v.sigma:>12.3g} {pct:>7}  "
                     f"{v.lower:.4g} .. {v.upper:.4g}{mark}")
-    rows.append(f"\ncost {res.cost_start:.4g} -> {res.cost_end:.4g} in {res.nfev} evaluations ({res.message})")
+    rows.append(f"\ncost {res.cost_start:.4g} -> {res.cost_end:.4g} in {res.nfev} evaluations, "
+                f"{len(res.history_of_cost)} simulations with the Jacobian's ({res.message})")
+    rows.append("1 sigma: the measurement's noise carried through the Jacobian (model error not included)"
+                if any(math.isfinite(v.sigma) for v in res.values) else
+                "1 sigma: none, the targets are exact figures")
     rows.append(f"\n{'':<34} {'measured':>10} {'before':>10} {'after':>10}")
     labels = (("peak [N m]", "peak_measured_nm", "peak_simulated_nm", "{:.1f}"),
               ("frequency after the peak [Hz]", "frequency_measured_hz", "frequency_simulated_hz", "{:.2f}"))

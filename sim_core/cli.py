@@ -1,6 +1,6 @@
 """`driveline`: the command line of the project.
 
-sim_core's own commands (simulate, modes, study, validate) live here; commands that
+sim_core's own commands (simulate, modes, study, validate, calibrate) live here; commands that
 need ROS or CAN (rig, bag, can-sim) are plugged in through the entry-point group
 ``driveline.commands`` so that sim_core never imports them.
 """

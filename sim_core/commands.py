@@ -54,7 +54,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="search range of a fitted key (default: start / 4 .. start x 4; 0..1 for fractions)")
     p.add_argument("--scenario", default="snap_start", help="the manoeuvre the measurement is of")
     p.add_argument("--max-evaluations", type=int, default=200, metavar="N",
-                   help="simulations the fit may take before it is declared not converged")
+                   help="least-squares evaluations (each Jacobian costs one more simulation per key) before the "
+                        "fit is declared not converged (default 200)")
     p.add_argument("--out", metavar="DIR", default="out/calibrate",
                    help="where the fitted parameter file and the plot go (default: out/calibrate)")
     p.add_argument("--json", action="store_true")

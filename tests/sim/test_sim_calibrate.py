@@ -70,7 +70,7 @@ def test_calibrate_text_shows_the_table_and_progress(measured, tmp_path, capsys)
     assert main(["calibrate", str(measured), "--fit", "left.halfshaft_stiffness_nm_per_rad",
                  "--bounds", "left.halfshaft_stiffness_nm_per_rad=8000:11000", "--out", str(tmp_path)]) == 0
     cap = capsys.readouterr()
-    assert "evaluation   1: cost" in cap.err  # progress, on stderr
+    assert "simulation   1: cost" in cap.err  # progress, on stderr
     assert "+- 1 sigma" in cap.out and "8000 .. 1.1e+04" in cap.out and "--params" in cap.out
 
 
@@ -144,3 +144,20 @@ def test_measured_car_file_states_its_fitted_values():
     h = simulate(load_scenario("snap_start").replace(duration_s=0.7), load_params("measured_car"))
     r = TargetObjective(1885.0, 1911.0, 9.0, duration_s=0.7).residuals(h)
     assert np.all(np.abs(r) < 0.01), r
+
+
+def test_calibrate_recovers_the_grip_of_a_slipping_car(tmp_path, capsys):
+    """The measured car's tyres slip: its road mu and damping come back from a noisy trace."""
+    true = {"tyre_road.road_mu": 1.55, "damping.tyre_ratio": 0.05}
+    h = simulate(load_scenario("snap_start").replace(duration_s=1.0), load_params("measured_car").replace(true))
+    assert np.abs(h.channel("slip_ratio_lh")).max() > 0.1
+    rng = np.random.default_rng(3)
+    t = np.arange(0.0, 0.99, 1e-3)
+    csv_path = write_csv(tmp_path / "slipping.csv", t,
+                         *(np.interp(t, h.t, h.torque(f"driveshaft_{s}")) + rng.normal(0.0, 8.0, t.size) for s in ("lh", "rh")))
+    assert main(["calibrate", str(csv_path), "--params", "measured_car", "--fit", ",".join(true),
+                 "--out", str(tmp_path / "fit"), "--json"]) == 0
+    fitted = {p["key"]: p for p in json.loads(capsys.readouterr().out)["parameters"]}
+    for key, value in true.items():
+        assert fitted[key]["fitted"] == pytest.approx(value, rel=0.02), key
+    assert "road_mu: 1.55" in (tmp_path / "fit" / "fitted_params.yaml").read_text()
