@@ -45,6 +45,10 @@ def plot_history(h: History, out: Path, stem: str) -> list[Path]:
     ax[1].plot(t, h.speed("J10L"), label="tyre belt LH J10L")
     ax[1].plot(t, h.speed("J10R"), label="tyre belt RH J10R")
     ax[1].plot(t, h.speed("J9L"), ":", label="hub LH J9L")
+    if m.tyre_road is not None:  # the tyres may slip: the car's own speed, as a wheel speed
+        for side in ("lh", "rh"):
+            ax[1].plot(t, h.channel(f"vehicle_speed_{side}_m_s") / m.vehicle.tyre_radius_m, "--",
+                       label=f"vehicle {side.upper()} half / R")
     ax[1].set_ylabel("wheel speed [rad/s]")
     ax[1].set_xlabel("time [s]")
     ax[1].legend(loc="best")
