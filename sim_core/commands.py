@@ -1,4 +1,4 @@
-"""sim_core's sub-commands of `driveline`: simulate, modes, study, validate, sweep, durability."""
+"""sim_core's sub-commands of `driveline`: simulate, modes, study, validate, calibrate, sweep, durability."""
 from __future__ import annotations
 
 import argparse
@@ -21,6 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         f"{HISTORY_LIMIT_BYTES / 1024**3:g} GiB: at most {max_duration_s():.0f} s at the built-in "
                         f"scenarios' 0.1 ms record interval (refused up front beyond)")
     add_integrator_options(p)
+    p.add_argument("--targets", choices=("paper", "measured"),
+                   help="targets table of the nominal snap-start: the paper's, or the study's measured test car "
+                        "(default: measured for --params measured_car, else paper)")
     p.add_argument("--out", metavar="DIR", help="write PNG plots and the histories (CSV) here")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=cmd_simulate)
@@ -74,6 +77,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_durability)
 
+    p = sub.add_parser("calibrate", help="fit named parameters to measured wheel torques (least squares), "
+                                         "with uncertainties and before/after plots")
+    add_params_options(p)
+    p.add_argument("measured", help="CSV file with columns time_s, lh_nm, rh_nm (as `validate` reads)")
+    p.add_argument("--fit", metavar="KEY[,KEY...]", action="append", required=True,
+                   help="dotted parameter keys to fit, e.g. left.tyre_stiffness_nm_per_rad (comma-separated or repeated)")
+    p.add_argument("--bounds", metavar="KEY=LO:HI", nargs="+", action="extend", default=[],
+                   help="search range of a fitted key (default: start / 4 .. start x 4; 0..1 for fractions)")
+    p.add_argument("--scenario", default="snap_start", help="the manoeuvre the measurement is of")
+    p.add_argument("--max-evaluations", type=int, default=200, metavar="N",
+                   help="least-squares evaluations (each Jacobian costs one more simulation per key) before the "
+                        "fit is declared not converged (default 200)")
+    p.add_argument("--out", metavar="DIR", default="out/calibrate",
+                   help="where the fitted parameter file and the plot go (default: out/calibrate)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_calibrate)
+
 
 def _emit(args: argparse.Namespace, payload: dict, text: str, files: list[str]) -> int:
     """Print a command's result: JSON (with the files written) or text."""
@@ -90,7 +110,7 @@ def _emit(args: argparse.Namespace, payload: dict, text: str, files: list[str]) 
 # -- simulate --------------------------------------------------------------------------
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .batch import simulate
-    from .report import peak_table_text, targets, targets_table_text
+    from .report import default_targets, measured_targets, peak_table_text, targets, targets_table_text
     from .scenario import load_scenario
 
     params = params_from_args(args)
@@ -102,7 +122,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     integrator, step = integration_from_args(args)
     history = simulate(scenario, params, integrator=integrator, step_s=step)
     summary = history.summary()
-    checks = targets(history) if scenario.name == "snap_start" else []
+    which = args.targets or default_targets(params)
+    checks = []
+    if scenario.name == "snap_start":
+        checks = measured_targets(history) if which == "measured" else targets(history)
     d = out_dir(args)
     files = []
     if d is not None:
@@ -119,13 +142,16 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     summary["durability"] = durability_dict(history)
     summary["scenario"] = scenario.name
     summary["targets"] = [c.as_dict() for c in checks]
+    summary["targets_table"] = which if checks else None
     text = [f"scenario: {scenario.name} ({scenario.gear} gear, {scenario.duration_s:g} s, "
             f"engine held at {scenario.engine_speed_rpm:g} r/min, clamp ramp {scenario.clamp_ramp_s:g} s); "
             f"integrator {history.integrator}, step {history.step_s:g} s",
             f"parameters: {params.name} ({params.source})\n", peak_table_text(history),
             f"clutch slip energy: {summary['clutch_slip_energy_j'] / 1e3:.1f} kJ\n", durability_text(history)]
     if checks:
-        text += ["\npaper vs this model (nominal snap-start targets)\n", targets_table_text(checks)]
+        title = ("measured test car vs this model (the study's wheel-force-transducer figures)" if which == "measured"
+                 else "paper vs this model (nominal snap-start targets)")
+        text += [f"\n{title}\n", targets_table_text(checks, "measured" if which == "measured" else "paper")]
     return _emit(args, summary, "\n".join(text), files)
 
 
@@ -290,3 +316,37 @@ def cmd_durability(args: argparse.Namespace) -> int:
     d = out_dir(args)
     files = [str(plot_duty(res, d))] if d is not None else []
     return _emit(args, res.as_dict(), duty_text(res), files)
+
+# -- calibrate -------------------------------------------------------------------------
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    import sys
+
+    from .calibration import FitError, TraceObjective, fit, parse_fit_keys, plot_fit, table_text, write_params
+    from .scenario import load_scenario
+    from .validation import load_measured
+
+    params = params_from_args(args)
+    measured = load_measured(args.measured)
+    scenario = load_scenario(args.scenario)
+    if args.max_evaluations < 1:
+        raise CommandError("--max-evaluations must be >= 1")
+    keys_in = [k.strip() for item in args.fit for k in item.split(",") if k.strip()]
+    progress = None if args.json else (lambda line: print(line, file=sys.stderr, flush=True))
+    try:
+        keys = parse_fit_keys(params, keys_in, args.bounds)
+        if progress:
+            progress(f"fitting {', '.join(k.key for k in keys)} to {measured.source} "
+                     f"({measured.time_s.size} samples), start: {params.source}")
+        result = fit(params, keys, TraceObjective(measured), scenario, max_evaluations=args.max_evaluations,
+                     progress=progress)
+    except FitError as exc:
+        raise CommandError(str(exc)) from None
+    d = out_dir(args)
+    assert d is not None
+    note = [f"fitted by `driveline calibrate {measured.source} --fit {','.join(keys_in)}` "
+            f"(scenario {scenario.name})", f"start: {params.source}"]
+    note += [f"{v.key}: {v.start:.6g} -> {v.value:.6g} +- {v.sigma:.3g}" for v in result.values]
+    files = [str(write_params(result, d / "fitted_params.yaml", "\n".join(note))),
+             str(plot_fit(result, measured, d))]
+    text = table_text(result) + f"\n\nuse the fitted set with: --params {files[0]}"
+    return _emit(args, result.as_dict(), text, files)

@@ -288,7 +288,8 @@ def advance_v(X, Z, U, n_steps, step0, h, P, REC, rec_every, PEAKS, DIV_STEP):
     """``n_steps`` RK4 steps for every variant; the contract of :func:`kernel.advance` per
     column (REC[v, row, channel], PEAKS[row, col, v]). A variant whose state becomes
     non-finite is frozen and its step noted in DIV_STEP[v] (-1 = fine)."""
-    nx, N = X.shape
+    N = X.shape[1]
+    nx = K.X_V  # rolling without slip: the contact states (X_V...) are not integrated
     K1 = np.empty((nx, N))
     K2 = np.empty((nx, N))
     K3 = np.empty((nx, N))
@@ -376,6 +377,8 @@ def simulate_many(scenarios, params_list, *, step_s: float = 1e-5):
         if (sc.duration_s, sc.pedal_release_s, sc.record_interval_s) != (s0.duration_s, s0.pedal_release_s,
                                                                           s0.record_interval_s):
             raise ValueError("simulate_many: scenarios differ in duration, release time or record interval")
+    if any(p.tyre_road is not None for p in params_list):
+        raise ValueError("simulate_many: a parameter set with tyre-road slip (tyre_road) runs one at a time")
     sims = [simulator_for(sc, p, step_s=step_s) for sc, p in zip(scenarios, params_list)]
     sizes = {s._p.size for s in sims}
     layouts = {(int(s._p[K.SC_N_DMP]), int(s._p[K.SC_N_FL]), int(s._p[K.SC_N_REL])) for s in sims}
