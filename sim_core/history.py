@@ -226,13 +226,11 @@ def dominant_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, t1: float) ->
 def ringing_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, t1: float, sign: float = 1.0,
                          cutoff_hz: float = 20.0, max_cycles: int = 3) -> float:
     """Mean frequency of the oscillation after t0 from its maxima (t0 itself a maximum)."""
-    from scipy.signal import butter, filtfilt
+    from .filters import low_pass
 
     if t.size < 32:
         return math.nan
-    dt = float(np.median(np.diff(t)))
-    b, a = butter(2, min(cutoff_hz * 2 * dt, 0.99))
-    yf = filtfilt(b, a, sign * y)
+    yf = low_pass(t, sign * y, cutoff_hz)
     sel = np.flatnonzero((t >= t0) & (t <= t1))
     if sel.size < 5:
         return math.nan
@@ -257,13 +255,14 @@ def oscillation_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, sign: floa
     least ``min_prominence`` of its range (noise and lash ripple make none), each refined
     by a parabola through its three samples, so the result moves smoothly with the trace.
     """
-    from scipy.signal import butter, filtfilt, find_peaks
+    from scipy.signal import find_peaks
+
+    from .filters import low_pass
 
     if t.size < 32:
         return math.nan
     dt = float(np.median(np.diff(t)))
-    b, a = butter(2, min(cutoff_hz * 2 * dt, 0.99))
-    yf = filtfilt(b, a, sign * y)
+    yf = low_pass(t, sign * y, cutoff_hz)
     lead = 0.5 / cutoff_hz  # start a little early, so that the crest at t0 is a peak
     start = int(np.searchsorted(t, t0 - lead))
     ys = yf[start:]
@@ -301,10 +300,9 @@ WFT_SAMPLE_S = 1e-3  # a wheel-force transducer's sample interval, for published
 
 
 def _low_pass(t: np.ndarray, y: np.ndarray, hz: float) -> np.ndarray:
-    from scipy.signal import butter, filtfilt
+    from .filters import low_pass
 
-    b, a = butter(2, min(hz * 2 * float(np.median(np.diff(t))), 0.99))
-    return filtfilt(b, a, y)
+    return low_pass(t, y, hz)
 
 
 def transducer_samples(h: "History", elem: str, t: np.ndarray, shift_s: float = 0.0) -> np.ndarray:

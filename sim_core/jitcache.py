@@ -22,7 +22,7 @@ from pathlib import Path
 from numba.core import caching
 
 _HERE = Path(__file__).resolve().parent
-KERNEL_SOURCES = ("layout.py", "kernel.py", "implicit.py", "vector.py")
+KERNEL_SOURCES = ("layout.py", "kernel.py", "implicit.py", "vector.py", "filters.py")
 
 
 def _sources_hash() -> str:

@@ -199,3 +199,19 @@ def test_chunked_fast_stepping_equals_one_call(params):
     b = sim.history()
     np.testing.assert_array_equal(a.data, b.data)
     assert sim.work["substeps"] >= 800  # at least one sub-step per 0.5 ms macro step
+
+
+def test_filters_equal_scipy_signal():
+    """sim_core.filters (kept off scipy.signal for the cold start) against scipy itself."""
+    from scipy.signal import butter, filtfilt
+
+    from sim_core.filters import butter2_lowpass, filtfilt2
+
+    rng = np.random.default_rng(5)
+    x = np.cumsum(rng.normal(size=4000))
+    for wn in (0.004, 0.05, 0.3, 0.9):
+        b, a = butter(2, wn)
+        b2, a2 = butter2_lowpass(wn)
+        np.testing.assert_allclose(b2, b, rtol=1e-12)
+        np.testing.assert_allclose(a2, a, rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(filtfilt2(b2, a2, x), filtfilt(b, a, x), rtol=1e-9, atol=1e-9)
