@@ -2,8 +2,8 @@
 
 :func:`run_variants` takes a chunk of ready cases (parameter set + scenario each) and
 returns one row of outputs per case. Today it loops over ``sim_core.batch.simulate``
-with the RK4 integrator; a faster integrator or a batched kernel that runs a whole chunk
-in one compiled call plugs in here, behind the spec's ``integrator`` field, and nothing
+with the integrator the spec's ``integrator`` field names (rk4, the reference, or fast); a
+batched kernel that runs a whole chunk in one compiled call would plug in here, and nothing
 else in the sweep changes. :func:`evaluate_chunk` is what a Dask worker runs.
 """
 from __future__ import annotations
@@ -94,13 +94,15 @@ def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str 
     from ..batch import simulate
     from ..simulator import SimulationDiverged
 
-    if integrator != "rk4":
-        raise ValueError(f"integrator {integrator!r} is not available (only rk4)")
+    from ..simulator import INTEGRATORS
+
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator {integrator!r} is not available (have: {', '.join(INTEGRATORS)})")
     rows = []
     for case in cases:
         t0 = time.perf_counter()
         try:
-            h = simulate(case.scenario, case.params)
+            h = simulate(case.scenario, case.params, integrator=integrator)
             row: dict[str, Any] = collect_outputs(h, outputs)
             row["error"] = None
         except (SimulationDiverged, ParameterError, ValueError) as exc:

@@ -25,10 +25,10 @@ from typing import Any
 import numpy as np
 
 from ..params import ParameterError, VehicleModel, load_params, to_dict
+from ..simulator import INTEGRATORS  # rk4 | fast; sweep/evaluate.py runs them
 from ..yaml_lines import InputFileError, YamlFile, check_keys, expect_mapping, expect_number
 
 METHODS = ("grid", "monte_carlo", "sobol", "morris")
-INTEGRATORS = ("rk4",)  # "fast" and the batched kernel plug in here (sweep/evaluate.py)
 KINDS = ("uniform", "normal", "triangular", "values")
 TOP_KEYS = {"name", "description", "model", "integrator", "params", "set", "scenario", "scenario_set",
             "design", "parameters", "outputs"}
@@ -161,8 +161,7 @@ def load_spec(path: str | Path, *, extra_overrides: dict[str, Any] | None = None
         raise f.error(("model",), str(exc.args[0])) from None
     integrator = raw.get("integrator", "rk4")
     if integrator not in INTEGRATORS:
-        raise f.error(("integrator",), f"integrator {integrator!r} is not available (have: {', '.join(INTEGRATORS)}; "
-                                       "the fast integrator and the batched kernel plug in later)")
+        raise f.error(("integrator",), f"integrator {integrator!r} is not available (have: {', '.join(INTEGRATORS)})")
     if params_file:  # --params wins over the spec's own
         params_file = str(Path(params_file).resolve())
     elif "params" in raw:

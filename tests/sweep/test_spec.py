@@ -61,7 +61,7 @@ def test_the_good_spec_loads(tmp_path):
     # values the parameter set refuses, and design rules
     ("    mean: 1400", "    mean: -1400", 11, "must be > 0"),
     ("[0.25, 0.30]", "[0.25, 0.40]", 9, "must be >= clutch.mu_kinetic"),
-    ("name: checks", "name: checks\nintegrator: fast", 2, "integrator 'fast' is not available"),
+    ("name: checks", "name: checks\nintegrator: euler", 2, "integrator 'euler' is not available"),
     ("monte_carlo\n  samples: 8", "sobol\n  samples: 10", 7, "power of 2"),
     ("monte_carlo", "morris", 11, "bounded inputs"),
     ("monte_carlo\n  samples: 8", "grid", 8, "needs 'points'"),  # the spec is one line shorter
