@@ -9,10 +9,12 @@
   * ``fast_peak_error_pct``: the larger of the LH / RH peak-torque differences;
   * the same equations under scipy solve_ivp (DOP853, rtol = atol = 1e-9, plain numpy),
     per simulated second, against RK4;
+  * ``batch_speedup_per_variant``: N variants in one lock-step call (sim_core.vector)
+    against a loop of N single runs, RK4, one core;
   * ``cold_start_s``: `driveline simulate --json` in a fresh process with the compiled
     cache present (the first result a user waits for); ``cold_start_first_s`` is the
     first such process of this run (it compiles if the cache was missing).
-Usage: bench/bench_sim.py [--repeat N] [--scipy-window S] [--json]
+Usage: bench/bench_sim.py [--repeat N] [--scipy-window S] [--batch-variants N] [--json]
 """
 from __future__ import annotations
 
@@ -59,6 +61,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7, help="timed repeats of each (best kept)")
     ap.add_argument("--scipy-window", type=float, default=0.05, metavar="S", help="simulated seconds for solve_ivp")
+    ap.add_argument("--batch-variants", type=int, default=16, metavar="N", help="variants in the lock-step batch")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
 
@@ -85,6 +88,24 @@ def main() -> int:
     sol = solve_reference(params, sc, a.scipy_window)
     scipy_per_s = (time.perf_counter() - t0) / a.scipy_window
 
+    # the lock-step batch (sim_core.vector): N variants of the snap-start per compiled call
+    # against a loop of N single runs, both RK4 at 10 us with 1 ms histories, on one core
+    from sim_core.vector import simulate_many
+
+    n_var = a.batch_variants
+    bsc = [sc.replace(record_interval_s=1e-3)] * n_var
+    bps = [params.replace({"clutch.mu_kinetic": 0.25 + 0.05 * i / max(n_var - 1, 1)}) for i in range(n_var)]
+    simulate_many(bsc[:2], bps[:2])
+    t_batch = t_loop = float("inf")
+    for _ in range(max(1, a.repeat // 3)):
+        t0 = time.perf_counter()
+        simulate_many(bsc, bps)
+        t_batch = min(t_batch, time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for s_, p_ in zip(bsc, bps):
+            simulate(s_, p_)
+        t_loop = min(t_loop, time.perf_counter() - t0)
+
     cold_first = cold_start_s()
     cold = min(cold_start_s() for _ in range(3))
 
@@ -109,11 +130,16 @@ def main() -> int:
         "scipy_rhs_evaluations": sol.nfev,
         "scipy_wall_per_simulated_s": scipy_per_s,
         "rk4_speedup_vs_scipy": scipy_per_s / (best["rk4"] / sc.duration_s),
+        "batch_variants": n_var,
+        "batch_wall_s": t_batch,
+        "loop_of_singles_wall_s": t_loop,
+        "batch_speedup_per_variant": t_loop / t_batch,
         "cold_start_s": cold,
         "cold_start_first_s": cold_first,
         "repeat": a.repeat,
         "load_average": os.getloadavg(),
-        "goals": {"fast_speedup_vs_rk4": 20.0, "fast_peak_error_pct": 0.5, "cold_start_s": 2.0},
+        "goals": {"fast_speedup_vs_rk4": 20.0, "fast_peak_error_pct": 0.5, "cold_start_s": 2.0,
+                  "batch_speedup_per_variant": 3.0},
     }
     if a.json:
         print(json.dumps(out))
@@ -131,6 +157,8 @@ def main() -> int:
           f"{out['fast_lockup_error_ms']:.2f} ms, energy residual {out['fast_energy_residual']:.1e}")
     print(f"scipy solve_ivp DOP853 (rtol=atol=1e-9, numpy rhs): {scipy_per_s:.1f} s wall per simulated s "
           f"-> RK4 is {out['rk4_speedup_vs_scipy']:.0f} x faster")
+    print(f"lock-step batch of {n_var} variants (RK4, 1 ms histories): {t_batch:.2f} s against {t_loop:.2f} s for "
+          f"a loop of single runs -> batch_speedup_per_variant {out['batch_speedup_per_variant']:.2f} x (goal >= 3)")
     print(f"cold start (driveline simulate --json, cache present): {cold:.2f} s (goal <= 2 s); "
           f"first process of this run {cold_first:.2f} s")
     return 0

@@ -215,3 +215,22 @@ def test_filters_equal_scipy_signal():
         np.testing.assert_allclose(b2, b, rtol=1e-12)
         np.testing.assert_allclose(a2, a, rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(filtfilt2(b2, a2, x), filtfilt(b, a, x), rtol=1e-9, atol=1e-9)
+
+
+def test_lock_step_batch_equals_single_runs(params):
+    """sim_core.vector: variants of different parameters and scenarios in one call, each
+    equal to its single run (the same arithmetic, operation for operation)."""
+    from sim_core.vector import simulate_many
+
+    base = load_scenario("snap_start").replace(duration_s=0.3, record_interval_s=1e-3)
+    cases = [(base, params), (base.replace(clamp_ramp_s=0.05), params),
+             (base, params.replace({"clutch.slip_torque_law": "capacity", "clutch.mu_kinetic": 0.25})),
+             (base.replace(gear="reverse"), params.replace({"right.halfshaft_stiffness_nm_per_rad": 9000.0}))]
+    many = simulate_many([c[0] for c in cases], [c[1] for c in cases])
+    for (sc, p), hb in zip(cases, many):
+        h1 = simulate(sc, p)
+        np.testing.assert_allclose(hb.data, h1.data, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(hb.peaks, h1.peaks, rtol=1e-9, atol=1e-12)
+        assert hb.lockup_time_s == h1.lockup_time_s and hb.breakaways == h1.breakaways
+    with pytest.raises(ValueError, match="differ in duration"):
+        simulate_many([base, base.replace(duration_s=0.2)], [params, params])
