@@ -3,8 +3,9 @@
 Subscribes ``clutch_pedal`` and ``throttle`` (std_msgs/Float64, 0..1), advances the
 driveline simulation by exactly the clock time elapsed at every tick (or, in
 ``lockstep`` pacing, only up to the newest input's stamp), and publishes
-``wheel_torque/left|right`` (geometry_msgs/WrenchStamped), ``joint_states``
-(sensor_msgs/JointState) and ``diagnostics`` (diagnostic_msgs/DiagnosticArray, ~1 Hz).
+``wheel_torque/left|right`` (geometry_msgs/WrenchStamped, every tick), ``joint_states``
+(sensor_msgs/JointState, at its own lower rate) and ``/diagnostics``
+(diagnostic_msgs/DiagnosticArray, ~1 Hz).
 See docs/ros.md.
 
 Time base: simulated time 0 is the clock instant ``sim_epoch_s`` (the first tick in
@@ -14,6 +15,7 @@ reported in diagnostics so a client can put recorded inputs on the simulated tim
 """
 from __future__ import annotations
 
+import ctypes
 import math
 import os
 import sys
@@ -22,10 +24,12 @@ import time
 from typing import Any
 
 import rclpy
+from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
 from rclpy.executors import ExternalShutdownException
+from rclpy.parameter import Parameter
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
                        qos_profile_sensor_data)
@@ -41,16 +45,23 @@ from std_srvs.srv import Trigger
 from . import diagnostics as D
 from .inputs import InputChannel, InputQueue, Throttle
 from .pacing import TickStats
+from .startup import params_file_error, unknown_parameters
+from .wire import WrenchStampedWire
 
 PACING_MODES = ("realtime", "lockstep")
 INPUT_SOURCES = ("ros", "can")
 FRAME_LEFT, FRAME_RIGHT = "wheel_front_left", "wheel_front_right"
 DIAG_PERIOD_S = 1.0
+DISCOVERY_S = 1.0  # graph settle time before the duplicate-name check at start
 WARN_PERIOD_S = 1.0
 
-# Input QoS: best effort matches both reliable and best-effort publishers; a deep queue
-# so that bursts are not dropped before the executor takes them.
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+DIAG_TOPIC = "/diagnostics"  # absolute: the aggregator and rqt_robot_monitor read /diagnostics
+# Input QoS: best effort matches both reliable and best-effort publishers. The tick takes
+# the samples itself once per period, so the queue need only hold one period's worth
+# of a fast publisher (10 kHz); under a flood the middleware keeps the newest INPUT_DEPTH
+# and the tick's work stays bounded.
+INPUT_DEPTH = 20
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=INPUT_DEPTH,
                        reliability=ReliabilityPolicy.BEST_EFFORT,
                        durability=DurabilityPolicy.VOLATILE)
 OUTPUT_QOS = qos_profile_sensor_data  # best effort, keep last 5, volatile
@@ -64,9 +75,10 @@ The driveline simulation as a ROS 2 node (package ros_driveline). Parameters
 (set with --ros-args -p name:=value or --params-file FILE):
 {params}
 Topics (relative; a namespace or remap applies): in clutch_pedal, throttle
-(std_msgs/Float64); out wheel_torque/left, wheel_torque/right (WrenchStamped),
-joint_states (JointState), diagnostics (DiagnosticArray, ~1 Hz). Service ~/reset
-(std_srvs/Trigger) leaves the error state after a divergence. See docs/ros.md.
+(std_msgs/Float64); out wheel_torque/left, wheel_torque/right (WrenchStamped, every
+tick), joint_states (JointState at joint_states_rate_hz; effort = net torque J*alpha of
+each inertia), /diagnostics (DiagnosticArray, ~1 Hz). Service ~/reset (std_srvs/Trigger)
+leaves the error state after a divergence. See docs/ros.md.
 """
 
 
@@ -86,6 +98,8 @@ PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None, bool, str]] = 
                          "(rev limit only)", (0.0, 10000.0), True, "0 or the limiter speed"),
     "publish_rate_hz": (1000.0, "tick and output rate, Hz (each tick advances the simulation "
                         "by the elapsed clock time)", (1.0, 5000.0), True, ""),
+    "joint_states_rate_hz": (100.0, "joint_states rate, Hz (a state/visualisation topic; at most "
+                             "the tick rate); 0 = off", (0.0, 5000.0), False, ""),
     "pacing": ("realtime", "realtime: advance by the elapsed clock (wall, or /clock with "
                "use_sim_time); lockstep: advance only to the newest input's receive stamp",
                None, True, "one of: realtime, lockstep"),
@@ -106,11 +120,47 @@ def stamp_msg(t_s: float) -> TimeMsg:
     return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def _set_stamp(stamp: TimeMsg, t_s: float) -> None:
+    """stamp_msg into an existing message (no allocation per tick)."""
+    ns = int(round(t_s * 1e9))
+    stamp.sec, stamp.nanosec = divmod(ns, 1_000_000_000)
+
+
+class TakenByTick(CallbackGroup):
+    """Callback group the executor never waits on: the tick takes these messages itself.
+
+    Without it every input sample wakes the executor thread, which then contends with
+    the pacing thread for the GIL; under a 10 kHz flood that alone starved the ticks.
+    """
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
+class StartupRefused(RuntimeError):
+    """The node must not run (e.g. another node of the same name is already running)."""
+
+
+def _fine_timer_slack() -> None:
+    """Ask Linux for 1 us timer slack on this thread (default 50 us) for punctual wake-ups."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(29, 1000, 0, 0, 0)  # PR_SET_TIMERSLACK, ns
+    except (OSError, AttributeError):
+        pass
+
+
 class DrivelineNode(Node):
     """The live driveline simulation. All work happens in the executor's thread."""
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("driveline_node", **kwargs)
+        self._t_created = time.monotonic()
         self.config_errors: list[str] = []
         self.error: str | None = None  # error state (config, CAN, divergence); None = running
         self.sim = None
@@ -126,6 +176,9 @@ class DrivelineNode(Node):
         self.stats = TickStats(self.period_s)
         self.inputs = {"clutch_pedal": InputChannel("clutch_pedal"), "throttle": InputChannel("throttle")}
         self.queue = InputQueue()
+        self.coalesced = dict.fromkeys(self.inputs, 0)  # good samples superseded within one tick
+        self._next_joints_s = 0.0  # simulated time of the next joint_states message
+        self.duplicate: str | None = None  # another publisher on our outputs (see _check_duplicates)
         self.epoch_s: float | None = None
         self.last_clock_s: float | None = None
         self.clock_jumps_back = 0
@@ -139,6 +192,7 @@ class DrivelineNode(Node):
 
         self._build_simulator()
         self._make_io()
+        self._refuse_duplicate_name()
         if self.p["input_source"] == "can" and not self.config_errors:
             self._open_can()
         if self.config_errors and self.error is None:
@@ -159,11 +213,15 @@ class DrivelineNode(Node):
             self._thread = threading.Thread(target=self._pace_loop, name="driveline-pacing", daemon=True)
         # diagnostics run on the steady clock so they keep coming without /clock
         self.diag_timer = self.create_timer(DIAG_PERIOD_S, self._publish_diagnostics, clock=self._steady)
-        self.get_logger().info(
-            f"driveline_node ready: pacing={self.p['pacing']} rate={self.p['publish_rate_hz']:g} Hz "
-            f"input_source={self.p['input_source']} launch_speed={self.p['launch_speed_rpm']:g} r/min "
-            f"initial_engine_speed={self.p['initial_engine_speed_rpm']:g} r/min "
-            f"use_sim_time={self.use_sim_time}")
+        settings = (f"pacing={self.p['pacing']} rate={self.p['publish_rate_hz']:g} Hz "
+                    f"joint_states={self.p['joint_states_rate_hz']:g} Hz "
+                    f"input_source={self.p['input_source']} launch_speed={self.p['launch_speed_rpm']:g} r/min "
+                    f"initial_engine_speed={self.p['initial_engine_speed_rpm']:g} r/min "
+                    f"use_sim_time={self.use_sim_time}")
+        if self.error:  # never a "ready" line after a rejected setting
+            self.get_logger().error(f"driveline_node NOT running (error state, diagnostics ERROR): {settings}")
+        else:
+            self.get_logger().info(f"driveline_node ready: {settings}")
         if self._thread is not None:
             self._thread.start()
 
@@ -182,14 +240,33 @@ class DrivelineNode(Node):
             try:
                 value = self.declare_parameter(name, default, d).value
             except (InvalidParameterValueException, InvalidParameterTypeException, ParameterException) as exc:
-                self.config_errors.append(f"parameter {name}: {exc}")
-                value = self.declare_parameter(name, default, d, ignore_override=True).value
+                value = self._declare_coerced(name, default, d, exc)
             self.p[name] = value
+        unknown = unknown_parameters(self._parameter_overrides, PARAMETERS)
+        if unknown:
+            self.get_logger().warning(
+                f"ignoring unknown parameter(s) {', '.join(unknown)} (not parameters of driveline_node; "
+                f"known: {', '.join(PARAMETERS)}; see driveline_node --help)")
         if self.p["pacing"] not in PACING_MODES:
             self.config_errors.append(f"parameter pacing must be one of {PACING_MODES}, got {self.p['pacing']!r}")
         if self.p["input_source"] not in INPUT_SOURCES:
             self.config_errors.append(
                 f"parameter input_source must be one of {INPUT_SOURCES}, got {self.p['input_source']!r}")
+
+    def _declare_coerced(self, name: str, default: Any, d: ParameterDescriptor, exc: Exception) -> Any:
+        """An integer given for a double (``:=500``) is taken as that double, and said so;
+        anything else rejected is a configuration error (the node does not tick)."""
+        ov = self._parameter_overrides.get(name)
+        if (isinstance(default, float) and ov is not None and ov.type_ == Parameter.Type.INTEGER):
+            try:
+                value = self.declare_parameter(name, float(ov.value), d, ignore_override=True).value
+            except (InvalidParameterValueException, ParameterException) as exc2:
+                exc = exc2
+            else:
+                self.get_logger().warning(f"parameter {name} given as the integer {ov.value}; using {value!r}")
+                return value
+        self.config_errors.append(f"parameter {name}: {exc}")
+        return self.declare_parameter(name, default, d, ignore_override=True).value
 
     def _idle_speed_default(self) -> float:
         """engine.idle_speed_rpm of the vehicle file named by the override (or built-in)."""
@@ -206,8 +283,18 @@ class DrivelineNode(Node):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         for prm in params:
+            if prm.name == "use_sim_time" and bool(prm.value) != self.use_sim_time:
+                # runs before rclpy's own time-source callback, so a refusal changes nothing
+                return SetParametersResult(successful=False, reason=(
+                    "use_sim_time is fixed at start: the wall clock is paced by a thread and /clock by a "
+                    "timer, and switching would jump simulated time; restart the node with "
+                    f"-p use_sim_time:={str(not self.use_sim_time).lower()}"))
+        for prm in params:
             if prm.name == "input_timeout_s":
                 self.p["input_timeout_s"] = float(prm.value)
+            elif prm.name == "joint_states_rate_hz":
+                self.p["joint_states_rate_hz"] = float(prm.value)
+                self._next_joints_s = 0.0
         return SetParametersResult(successful=True)
 
     # -- set-up --------------------------------------------------------------------------
@@ -236,21 +323,20 @@ class DrivelineNode(Node):
         self.pub_left = self.create_publisher(WrenchStamped, "wheel_torque/left", OUTPUT_QOS)
         self.pub_right = self.create_publisher(WrenchStamped, "wheel_torque/right", OUTPUT_QOS)
         self.pub_joints = self.create_publisher(JointState, "joint_states", OUTPUT_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "diagnostics", DIAG_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, DIAG_TOPIC, DIAG_QOS)
         self._input_subs = []
         if self.p["input_source"] == "ros":  # with input_source=can the topics are not read
-            self.sub_pedal = self.create_subscription(
-                Float64, "clutch_pedal", lambda m, info: self._on_input("clutch_pedal", m, info), INPUT_QOS)
-            self.sub_throttle = self.create_subscription(
-                Float64, "throttle", lambda m, info: self._on_input("throttle", m, info), INPUT_QOS)
-            self._input_subs = [("clutch_pedal", self.sub_pedal), ("throttle", self.sub_throttle)]
+            group = TakenByTick()  # the executor never runs these callbacks: _drain_inputs takes
+            self._input_subs = [(name, self.create_subscription(Float64, name, lambda m: None, INPUT_QOS,
+                                                                callback_group=group))
+                                for name in self.inputs]
         self.srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
-        self._msg_left = WrenchStamped()
-        self._msg_left.header.frame_id = FRAME_LEFT
-        self._msg_right = WrenchStamped()
-        self._msg_right.header.frame_id = FRAME_RIGHT
+        self._wire_left = WrenchStampedWire(FRAME_LEFT)  # serialised by hand: half the publish cost
+        self._wire_right = WrenchStampedWire(FRAME_RIGHT)
         self._msg_joints = JointState()
         self._msg_joints.name = list(INERTIAS)
+        self._output_topics = [self.resolve_topic_name(p.topic_name)
+                               for p in (self.pub_left, self.pub_right, self.pub_joints)]
 
     def _open_can(self) -> None:
         try:
@@ -269,52 +355,65 @@ class DrivelineNode(Node):
 
     # -- clocks ----------------------------------------------------------------------------
     def now_s(self) -> float:
+        if not self.use_sim_time:  # the node clock is the system clock: skip rclpy's Time objects
+            return time.time_ns() * 1e-9
         return self.get_clock().now().nanoseconds * 1e-9
 
     # -- inputs ----------------------------------------------------------------------------
-    # Inputs are taken by the tick itself (_drain_inputs, so an executor held up by a busy
-    # machine cannot delay them) and by the executor's callbacks (whichever is first), and
-    # stamped with the middleware's reception time (system clock) - or, with use_sim_time,
-    # the node clock when taken.
-    def _on_input(self, name: str, msg: Float64, info: dict | None = None) -> None:
-        stamp = self._input_stamp(info)
-        with self._lock:
-            self._accept_input(name, msg.data, stamp)
-
-    def _input_stamp(self, info: dict | None) -> float:
-        now = self.now_s()
+    # The tick takes the pending samples itself (_drain_inputs; the executor never wakes
+    # for them), stamped with the middleware's reception time (system clock) - or, with
+    # use_sim_time, the node clock when taken. Every sample is validated and counted;
+    # per tick only the newest good one of each input is applied (at its stamp): a
+    # faster publisher is coalesced, the superseded samples counted as `coalesced`.
+    def _input_stamp(self, info: dict | None, now: float) -> float:
         if info is not None and not self.use_sim_time:
             rt = info.get("received_timestamp", 0) * 1e-9
             if 0.0 < now - rt < 5.0:
                 return rt
         return now
 
-    def _drain_inputs(self) -> None:
+    def _drain_inputs(self, now: float) -> None:
+        newest = []
         for name, sub in self._input_subs:
-            for _ in range(1000):
+            good = None
+            for _ in range(2 * INPUT_DEPTH):  # bounded: a publisher may refill while we take
                 try:
                     with sub.handle:
-                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        taken = sub.handle.take_message(sub.msg_type, False)
                 except Exception:  # destroyed at shutdown
                     return
                 if taken is None:
                     break
                 msg, info = taken
-                self._accept_input(name, msg.data, self._input_stamp(info))
+                stamp = self._input_stamp(info, now)
+                if self._accept_input(name, msg.data, stamp):
+                    if good is not None:
+                        self.coalesced[name] += 1
+                    good = stamp
+            if good is not None:
+                newest.append((good, name))
+        for stamp, name in sorted(newest):
+            self._queue_input(name, stamp)
 
-    def _accept_input(self, name: str, value: object, stamp: float) -> None:
+    def _accept_input(self, name: str, value: object, stamp: float) -> bool:
+        """Validate one sample into its channel; True if it is the channel's new good value."""
         ch = self.inputs[name]
         if ch.stamp_s is not None and stamp < ch.stamp_s:
-            # taken by the other thread after a newer sample was applied: applying it now
-            # would put an old value back (e.g. the pedal down again after the release)
+            # older than a sample already applied: applying it now would put an old
+            # value back (e.g. the pedal down again after the release)
             self.reordered_inputs += 1
-            return
+            return False
         reason = ch.offer(value, stamp)
         if reason is not None:
+            kept = "no good value received yet" if ch.value is None else f"keeping the last good value {ch.value!r}"
             self._warn_throttled(f"input:{name}",
-                                 f"rejected {name} = {value!r} ({reason}); keeping the last good value "
-                                 f"{ch.value!r} ({ch.rejected_total} rejected so far)")
-            return
+                                 f"rejected {name} = {value!r} ({reason}); {kept} "
+                                 f"({ch.rejected_total} rejected so far)")
+            return False
+        return True
+
+    def _queue_input(self, name: str, stamp: float) -> None:
+        ch = self.inputs[name]
         if self.p["pacing"] == "lockstep" and self.epoch_s is None and stamp > 0:
             self.epoch_s = stamp
         if name == "clutch_pedal":
@@ -361,6 +460,7 @@ class DrivelineNode(Node):
                 self.get_logger().info(f"pacing thread runs SCHED_FIFO priority {prio}")
             except (OSError, AttributeError) as exc:
                 self.get_logger().warning(f"realtime_priority {prio} not applied ({exc}); normal scheduling")
+        _fine_timer_slack()
         next_t = time.monotonic() + period
         while not self._stop.is_set():
             delay = next_t - time.monotonic()
@@ -395,7 +495,7 @@ class DrivelineNode(Node):
             return
         if self.bridge is not None:
             self._poll_can(now)
-        self._drain_inputs()
+        self._drain_inputs(now)
         if self.p["pacing"] == "realtime":
             if self.epoch_s is None:
                 self.epoch_s = now
@@ -452,23 +552,20 @@ class DrivelineNode(Node):
         self.get_logger().error(self.error)
 
     def _publish_outputs(self, o) -> None:
-        st = stamp_msg(self.epoch_s + o.time_s)
-        m = self._msg_left
-        m.header.stamp = st
-        m.wrench.torque.y = o.driveshaft_torque_lh_nm
-        m.wrench.force.x = o.tyre_force_lh_n
-        self.pub_left.publish(m)
-        m = self._msg_right
-        m.header.stamp = st
-        m.wrench.torque.y = o.driveshaft_torque_rh_nm
-        m.wrench.force.x = o.tyre_force_rh_n
-        self.pub_right.publish(m)
-        j = self._msg_joints
-        j.header.stamp = st
-        j.position = o.angle_rad
-        j.velocity = o.speed_rad_s
-        j.effort = o.net_torque_nm
-        self.pub_joints.publish(j)
+        t = self.epoch_s + o.time_s
+        self.pub_left.publish(self._wire_left.pack(t, o.tyre_force_lh_n, o.driveshaft_torque_lh_nm))
+        self.pub_right.publish(self._wire_right.pack(t, o.tyre_force_rh_n, o.driveshaft_torque_rh_nm))
+        rate = self.p["joint_states_rate_hz"]
+        if rate > 0 and o.time_s >= self._next_joints_s:
+            # on the simulated-time grid k / rate, so the messages are evenly spaced
+            jp = 1.0 / rate
+            self._next_joints_s = (math.floor(o.time_s / jp + 1e-9) + 1) * jp
+            j = self._msg_joints
+            _set_stamp(j.header.stamp, t)
+            j.position = o.angle_rad
+            j.velocity = o.speed_rad_s
+            j.effort = o.net_torque_nm  # net torque J * alpha on each inertia (docs/ros.md)
+            self.pub_joints.publish(j)
         self.published += 1
         self._w_published += 1
 
@@ -484,6 +581,7 @@ class DrivelineNode(Node):
             return response
         self.sim.reset()
         self.out = self.sim.output()
+        self._next_joints_s = 0.0
         self.queue.items.clear()
         self.epoch_s = None
         self.last_clock_s = None
@@ -495,6 +593,41 @@ class DrivelineNode(Node):
         response.message = "simulation reset to the initial condition"
         self.get_logger().info(response.message)
         return response
+
+    # -- another node with our name -----------------------------------------------------------
+    def _same_name_nodes(self) -> int:
+        me = (self.get_name(), self.get_namespace())
+        return sum(1 for n in self.get_node_names_and_namespaces() if n == me)
+
+    def _refuse_duplicate_name(self) -> None:
+        """Refuse to start next to a running node of the same fully-qualified name: both
+        would publish on the same topics and every client would mix two simulations."""
+        end = self._t_created + DISCOVERY_S
+        while True:
+            if self._same_name_nodes() > 1 or any(self.count_publishers(t) > 1 for t in self._output_topics):
+                raise StartupRefused(
+                    f"another node named {self.get_fully_qualified_name()} (or another publisher on "
+                    f"{', '.join(self._output_topics)}) is already running in ROS_DOMAIN_ID "
+                    f"{os.environ.get('ROS_DOMAIN_ID', '0')}; refusing to start a second one (stop it, or "
+                    "give this one another name or namespace: --ros-args -r __node:=NAME or -r __ns:=/NS)")
+            if time.monotonic() >= end:
+                return
+            time.sleep(0.05)
+
+    def _check_duplicates(self) -> None:
+        """While running (1 Hz): a second publisher on an output topic is an error on diagnostics."""
+        found = []
+        n = self._same_name_nodes()
+        if n > 1:
+            found.append(f"{n} nodes named {self.get_fully_qualified_name()}")
+        for t in self._output_topics:
+            c = self.count_publishers(t)
+            if c > 1:
+                found.append(f"{c} publishers on {t}")
+        was, self.duplicate = self.duplicate, ("; ".join(found) or None)
+        if self.duplicate and self.duplicate != was:
+            self.get_logger().error(f"{self.duplicate}: another node runs under this name or publishes on this "
+                                    "node's output topics; clients now mix two sources")
 
     # -- diagnostics ------------------------------------------------------------------------
     def diagnostics_values(self) -> list:
@@ -522,6 +655,8 @@ class DrivelineNode(Node):
         elif self.epoch_s is None:
             lvl, msg = D.WARN, ("waiting for the first input (lockstep)" if self.p["pacing"] == "lockstep"
                                 else "waiting for the clock")
+        elif self.duplicate:
+            lvl, msg = D.ERROR, f"duplicate: {self.duplicate}"
         elif w["overruns_window"] > 0:
             lvl, msg = D.WARN, f"{int(w['overruns_window'])} overrun(s) in the last window"
         statuses.append(D.status(f"{fq}: pacing", lvl, msg, {
@@ -550,6 +685,8 @@ class DrivelineNode(Node):
             # time (under one 10 us step); lockstep: how far the simulation lags the clock
             "drift_ms": drift_ms,
             "clock_jumps_back": self.clock_jumps_back,
+            "duplicate": self.duplicate or "",
+            "joint_states_rate_hz": self.p["joint_states_rate_hz"],
         }))
 
         # inputs
@@ -576,6 +713,9 @@ class DrivelineNode(Node):
         vals.update(rejected)
         vals["queued"] = len(self.queue)
         vals["reordered_dropped"] = self.reordered_inputs
+        for n, c in self.coalesced.items():  # samples superseded by a newer one within a tick
+            vals[f"coalesced_{n}"] = c
+        vals["coalesced_total"] = sum(self.coalesced.values())
         if self.bridge is not None:
             vals["can_bridge_errors"] = self.bridge_errors
             try:
@@ -614,6 +754,7 @@ class DrivelineNode(Node):
 
     def _publish_diagnostics(self) -> None:
         try:
+            self._check_duplicates()
             statuses = self.diagnostics_values()
             self.pub_diag.publish(D.array(self.get_clock().now().to_msg(), statuses))
         except Exception as exc:  # diagnostics must never take the node down
@@ -632,6 +773,11 @@ class DrivelineNode(Node):
             self.bridge = None
 
 
+def _first_line(exc: BaseException) -> str:
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    return lines[0] if lines else type(exc).__name__
+
+
 def _wants_help(argv: list[str]) -> bool:
     head = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
     return any(a in ("-h", "--help") for a in head)
@@ -647,8 +793,16 @@ def main(argv: list[str] | None = None) -> int:
             lines.append(f"  {name} (default {d}{r}{', read-only' if ro else ''}): {desc}")
         print(HELP.format(params="\n".join(lines)))
         return 0
+    bad = params_file_error(argv)
+    if bad:
+        print(f"driveline_node: error: {bad}", file=sys.stderr)
+        return 2
     sys.setswitchinterval(0.0005)  # let the pacing thread in quickly when callbacks run
-    rclpy.init(args=argv)  # installs SIGINT and SIGTERM handlers: both shut down cleanly
+    try:
+        rclpy.init(args=argv)  # installs SIGINT and SIGTERM handlers: both shut down cleanly
+    except Exception as exc:  # RCLError: bad --ros-args; its first line says what
+        print(f"driveline_node: error: {_first_line(exc)}", file=sys.stderr)
+        return 2
     node = None
     code = 0
     try:
@@ -656,6 +810,9 @@ def main(argv: list[str] | None = None) -> int:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except StartupRefused as exc:
+        print(f"driveline_node: error: {exc}", file=sys.stderr, flush=True)
+        code = 1
     except Exception as exc:  # pragma: no cover - last resort, never a bare traceback
         print(f"driveline_node: fatal: {exc!r}", file=sys.stderr)
         code = 1

@@ -1,0 +1,95 @@
+"""Checks the node makes before and just after rclpy starts (no node, no middleware).
+
+``rclpy.init`` parses ``--ros-args``; a missing or malformed ``--params-file`` makes
+it raise ``RCLError`` with a long rcl message. :func:`params_file_error` checks those
+files first and returns one line naming the file and what is wrong.
+:func:`unknown_parameters` lists the overrides (``-p`` or a params file) that name
+no parameter of the node, so that a typo is warned about instead of being ignored.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+# parameters rclpy itself declares or reads on every node
+RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
+RCLPY_PREFIXES = ("qos_overrides.",)
+
+
+def ros_args(argv: list[str]) -> list[str]:
+    """The arguments inside ``--ros-args ... [--]`` sections."""
+    out: list[str] = []
+    inside = False
+    for a in argv:
+        if a == "--ros-args":
+            inside = True
+        elif a == "--" and inside:
+            inside = False
+        elif inside:
+            out.append(a)
+    return out
+
+
+def params_files(argv: list[str]) -> list[str]:
+    args = ros_args(argv)
+    return [args[i + 1] for i, a in enumerate(args) if a == "--params-file" and i + 1 < len(args)]
+
+
+def params_file_error(argv: list[str]) -> str | None:
+    """One line for the first unusable ``--params-file``, or None if all look sound.
+
+    Checks what rcl's parser would choke on: a file that is not there or not readable,
+    YAML that does not parse, and a document that is not ``{node: {ros__parameters: {...}}}``.
+    """
+    args = ros_args(argv)
+    if args and args[-1] == "--params-file":
+        return "--params-file needs a file name"
+    for name in params_files(argv):
+        p = Path(name)
+        if not p.is_file():
+            return f"--params-file {name}: no such file"
+        try:
+            data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        except OSError as exc:
+            return f"--params-file {name}: cannot read it ({exc.strerror or exc})"
+        except UnicodeDecodeError as exc:
+            return f"--params-file {name}: not UTF-8 text ({exc.reason} at byte {exc.start})"
+        except yaml.YAMLError as exc:
+            mark = getattr(exc, "problem_mark", None)
+            where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
+            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+            return f"--params-file {name}: malformed YAML{where}: {problem}"
+        except RecursionError:
+            return f"--params-file {name}: malformed YAML: nested too deep"
+        if data is None:
+            continue  # an empty file sets nothing; rcl accepts it
+        if not isinstance(data, dict):
+            return f"--params-file {name}: expected a mapping of node names, got {type(data).__name__}"
+        bad = _layout_error(data, [])
+        if bad:
+            return f"--params-file {name}: {bad}"
+    return None
+
+
+def _layout_error(data: dict, path: list[str]) -> str | None:
+    """rcl's layout: node names (namespaces may nest) down to a ``ros__parameters`` mapping."""
+    for key, body in data.items():
+        where = ".".join([*path, str(key)])
+        if key == "ros__parameters":
+            if not isinstance(body, dict):
+                return f"{where} is not a mapping of parameter names"
+            continue
+        if not isinstance(body, dict):
+            return (f"entry {where!r} is not a node name with a 'ros__parameters' mapping "
+                    "(expected  node_name: {ros__parameters: {name: value}})")
+        bad = _layout_error(body, [*path, str(key)])
+        if bad:
+            return bad
+    return None
+
+
+def unknown_parameters(overrides, known) -> list[str]:
+    """Names of ``overrides`` (a node's parameter overrides) that are not ``known``."""
+    known = set(known) | set(RCLPY_PARAMETERS)
+    return sorted(n for n in overrides if n not in known and not n.startswith(RCLPY_PREFIXES))

@@ -1,0 +1,37 @@
+"""The wheel-torque message, serialised by hand (no ROS imports).
+
+The node sends two ``geometry_msgs/WrenchStamped`` every tick. rclpy's ``publish(msg)``
+converts the Python message field by field before the middleware serialises it; on
+this kind of machine that conversion is half of the publish cost (~30 us of a cold
+~75 us). ``publish(bytes)`` hands ready CDR bytes to the middleware instead, so the
+node packs the few numbers itself. The layout is fixed by the message definition
+(XCDR1 little endian, what rmw_fastrtps writes; tests/ros/test_units.py checks it
+against ``rclpy.serialization``):
+
+    4  encapsulation header 00 01 00 00 (CDR, little endian)
+    4  header.stamp.sec      int32
+    4  header.stamp.nanosec  uint32
+    4+n header.frame_id      uint32 length incl. NUL, bytes, NUL
+    .. padding to 8 (alignment counts from after the encapsulation header)
+    48 wrench.force.x/y/z, wrench.torque.x/y/z  float64
+"""
+from __future__ import annotations
+
+import struct
+
+_ENCAPSULATION = b"\x00\x01\x00\x00"
+
+
+class WrenchStampedWire:
+    """CDR bytes of a WrenchStamped with a fixed frame id; only stamp and wrench vary."""
+
+    def __init__(self, frame_id: str) -> None:
+        fid = frame_id.encode("utf-8") + b"\0"
+        pad = -(8 + 4 + len(fid)) % 8
+        self._s = struct.Struct(f"<4siII{len(fid)}s{pad}x6d")
+        self._fid = fid
+
+    def pack(self, t_s: float, force_x: float, torque_y: float) -> bytes:
+        sec, nsec = divmod(int(round(t_s * 1e9)), 1_000_000_000)
+        return self._s.pack(_ENCAPSULATION, sec, nsec, len(self._fid), self._fid,
+                            force_x, 0.0, 0.0, 0.0, torque_y, 0.0)
