@@ -13,13 +13,25 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
+  <exec_depend>robot_state_publisher</exec_depend>  <!-- only with robot_state_publisher:=true -->
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
+  <exec_depend>python3-can</exec_depend>
+  <!-- pip-only rosdep keys (rosdistro rosdep/python.yaml): -->
+  <exec_depend>python3-cantools-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>  <!-- pip; brings `mcap`, which has no key of its own -->
+  <!-- No rosdep key: python-can-remote (pip install python-can-remote; only for the
+       virtual bus across processes, see docs/can.md). pyproject.toml lists every dependency. -->
 
   <test_depend>python3-pytest</test_depend>
 

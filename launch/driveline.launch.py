@@ -1,27 +1,43 @@
-"""ros2 launch ros_driveline driveline.launch.py [namespace:=NS] [params_file:=FILE] [use_sim_time:=true]"""
+"""ros2 launch ros_driveline driveline.launch.py [namespace:=NS] [params_file:=FILE] [use_sim_time:=true]
+[robot_state_publisher:=true]   (also publish TF of the wheel frames from urdf/driveline.urdf)"""
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 
 
 def generate_launch_description():
-    default_params = os.path.join(get_package_share_directory("ros_driveline"), "config", "driveline_params.yaml")
+    share = get_package_share_directory("ros_driveline")
+    default_params = os.path.join(share, "config", "driveline_params.yaml")
+    with open(os.path.join(share, "urdf", "driveline.urdf")) as f:
+        robot_description = f.read()
+    use_sim_time = ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool)
     return LaunchDescription([
         DeclareLaunchArgument("namespace", default_value="", description="namespace of the node and its topics"),
         DeclareLaunchArgument("params_file", default_value=default_params, description="node parameters (YAML)"),
         DeclareLaunchArgument("use_sim_time", default_value="false", description="pace by /clock"),
+        DeclareLaunchArgument("robot_state_publisher", default_value="false",
+                              description="also start robot_state_publisher with the wheels' URDF"),
         Node(
             package="ros_driveline",
             executable="driveline_node",
             name="driveline_node",
             namespace=LaunchConfiguration("namespace"),
-            parameters=[LaunchConfiguration("params_file"), {"use_sim_time": ParameterValue(LaunchConfiguration("use_sim_time"), value_type=bool)}],
+            parameters=[LaunchConfiguration("params_file"), {"use_sim_time": use_sim_time}],
             output="screen",
             emulate_tty=True,
+        ),
+        Node(
+            package="robot_state_publisher",
+            executable="robot_state_publisher",
+            namespace=LaunchConfiguration("namespace"),
+            parameters=[{"robot_description": robot_description, "use_sim_time": use_sim_time}],
+            condition=IfCondition(LaunchConfiguration("robot_state_publisher")),
+            output="screen",
         ),
     ])

@@ -316,9 +316,11 @@ def _ros_listen(args: argparse.Namespace) -> int:
                 state["released_at"] = time.monotonic()
         return cb
 
+    node_fq = "/" + "/".join(x for x in (args.namespace.strip("/"), "driveline_node") if x)
+
     def on_diag(m: DiagnosticArray) -> None:
-        for s in m.status:
-            if s.name.endswith(": pacing"):
+        for s in m.status:  # /diagnostics carries every node's statuses: take this node's
+            if s.name == f"{node_fq}: pacing":
                 for kv in s.values:
                     if kv.key == "sim_epoch_s" and kv.value not in ("", "nan"):
                         rec.epoch_s = float(kv.value)
@@ -330,7 +332,7 @@ def _ros_listen(args: argparse.Namespace) -> int:
     best_effort = QoSProfile(depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
     n.create_subscription(Float64, _topic(ns, "clutch_pedal"), on_input("pedal"), best_effort)
     n.create_subscription(Float64, _topic(ns, "throttle"), on_input("throttle"), best_effort)
-    n.create_subscription(DiagnosticArray, _topic(ns, "diagnostics"), on_diag, 10)
+    n.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     print(f"listen: recording {_topic(ns, 'wheel_torque/left')} and .../right "
           f"(stops {args.after_release:g} s after the pedal release, at most {args.duration:g} s; Ctrl-C stops)",
           file=sys.stderr, flush=True)

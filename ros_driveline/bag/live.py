@@ -178,7 +178,8 @@ def _subscribe(ros: _Ros, sink: _Sink, names: list[str]) -> None:
     for name in names:
         typ = T.ALL_TOPICS[name]
         qos = _reliable_qos(10) if name == T.DIAGNOSTICS else _output_qos()
-        ros.node.create_subscription(cls[typ], name, sink.cb(name), qos, raw=True)
+        topic = "/" + name if name == T.DIAGNOSTICS else name  # the node publishes on the absolute /diagnostics
+        ros.node.create_subscription(cls[typ], topic, sink.cb(name), qos, raw=True)
 
 
 def _wait_for_outputs(sink: _Sink, timeout_s: float, what: str) -> None:

@@ -127,6 +127,8 @@ def test_bad_inputs_rejected_without_crash(start_node, client, procs):
     client.spin_until(lambda: pub_p.get_subscription_count() > 0 and pub_t.get_subscription_count() > 0, 10,
                       "node subscriptions")
     client.spin(0.3)
+    pub_t.publish(Float64(data=math.nan))  # before any good value
+    client.spin(0.2)
     for _ in range(5):
         pub_p.publish(Float64(data=0.8))
         pub_t.publish(Float64(data=0.25))
@@ -150,6 +152,8 @@ def test_bad_inputs_rejected_without_crash(start_node, client, procs):
     assert lvl == OK and sim["diverged"] == "false"
     warnings = [ln for ln in node.stderr.splitlines() if "rejected clutch_pedal" in ln]
     assert 1 <= len(warnings) <= 4, warnings  # ~1 per second, not 200
+    assert "rejected throttle = nan (nan); no good value received yet" in node.stderr
+    assert "value None" not in node.stderr
     assert "Traceback" not in node.stderr
 
 
@@ -159,10 +163,15 @@ def test_namespace_and_remap(start_node, client):
     client.node.create_subscription(WrenchStamped, "/rig7/lh_hub", got.append, qos_profile_sensor_data)
     client.spin_until(lambda: len(got) >= 5, 10, "messages on /rig7/lh_hub")
     names = dict(client.node.get_topic_names_and_types())
-    for t in ("/rig7/lh_hub", "/rig7/wheel_torque/right", "/rig7/joint_states", "/rig7/diagnostics",
+    for t in ("/rig7/lh_hub", "/rig7/wheel_torque/right", "/rig7/joint_states", "/diagnostics",
               "/rig7/clutch_pedal", "/rig7/throttle"):
         assert t in names, (t, sorted(names))
     assert "/rig7/wheel_torque/left" not in names and "/wheel_torque/right" not in names
+    # diagnostics go to the absolute /diagnostics (what the aggregator reads), named by the node
+    assert "/rig7/diagnostics" not in names
+    client.watch_diagnostics("/diagnostics")
+    client.wait_diagnostics(1, timeout=10)
+    assert client.latest_status("/rig7/driveline_node: pacing")[2]["state"] == "running"
     assert got[-1].header.frame_id == "wheel_front_left"
     info = client.node.get_publishers_info_by_topic("/rig7/lh_hub")
     assert info and info[0].qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT  # sensor-data QoS
@@ -220,18 +229,53 @@ def test_divergence_is_an_error_state_not_a_crash(start_node, client, tmp_path):
 
 
 def test_bad_parameters_give_error_state(start_node, client):
-    node = start_node(params={"pacing": "warp", "publish_rate_hz": "0.0"})
+    node = start_node(params={"pacing": "warp", "publish_rate_hz": "0.0"}, ready=False)
+    node.wait_for("driveline_node NOT running", timeout=40)
     client.watch_diagnostics()
     client.wait_diagnostics(1, timeout=10)
     lvl, msg, d = client.latest_status(": pacing")
     assert lvl == ERROR and "pacing" in msg and "publish_rate_hz" in msg
     assert "configuration error" in node.stderr
+    assert "driveline_node ready" not in node.stderr  # no misleading "ready" after a rejected value
     assert node.alive()
+
+
+def test_integer_for_double_is_used_and_said(start_node):
+    node = start_node(params={"publish_rate_hz": "500", "input_timeout_s": "1"})
+    assert "publish_rate_hz given as the integer 500; using 500.0" in node.stderr
+    assert "rate=500 Hz" in node.stderr and "configuration error" not in node.stderr
+
+
+def test_unknown_parameter_is_warned_about(start_node, tmp_path):
+    pfile = tmp_path / "p.yaml"
+    pfile.write_text("/**:\n  ros__parameters:\n    publish_rate_hz: 1000.0\n    input_timeout: 0.5\n")
+    node = start_node("--params-file", str(pfile), params={"lanch_speed_rpm": "2000.0"})
+    assert "ignoring unknown parameter(s) input_timeout, lanch_speed_rpm" in node.stderr, node.stderr
+
+
+@pytest.mark.parametrize("content,expect", [
+    (None, "no such file"),
+    ("/**:\n  ros__parameters:\n    publish_rate_hz: [1000.0\n", "malformed YAML (line"),
+    ("/**:\n  ros__parameters: 5\n", "is not a mapping"),
+    ("just a string\n", "expected a mapping"),
+])
+def test_bad_params_file_is_one_line_and_exit_2(procs, tmp_path, content, expect):
+    pfile = tmp_path / "params.yaml"
+    if content is not None:
+        pfile.write_text(content)
+    from .conftest import NODE_EXE
+
+    node = procs.start([NODE_EXE, "--ros-args", "--params-file", str(pfile)])
+    assert node.wait(timeout=60) == 2
+    err = node.stderr.strip().splitlines()
+    assert len(err) == 1 and expect in err[0] and str(pfile) in err[0], node.stderr
+    assert "Traceback" not in node.stderr and "RCLError" not in node.stderr
 
 
 def test_can_source_unavailable_is_error_state(start_node, client):
     # an interface python-can does not know: the CAN bridge cannot open it
-    node = start_node(params={"input_source": "can", "can_interface": "no_such_can_interface"})
+    node = start_node(params={"input_source": "can", "can_interface": "no_such_can_interface"}, ready=False)
+    node.wait_for("driveline_node NOT running", timeout=40)
     client.watch_diagnostics()
     client.wait_diagnostics(1, timeout=10)
     lvl, msg, d = client.latest_status(": inputs")
@@ -358,3 +402,144 @@ def test_parameters_have_descriptors_and_read_only(start_node, client):
     client.wait_diagnostics(1, timeout=5)
     _, _, d = client.latest_status(": inputs")
     assert fnum(d["input_timeout_s"]) == 5.0
+
+
+def test_second_node_of_the_same_name_refuses_to_start(start_node, procs, client):
+    first = start_node()
+    from .conftest import NODE_EXE
+
+    second = procs.start([NODE_EXE, "--ros-args", "-p", "publish_rate_hz:=1000.0"])
+    assert second.wait(timeout=60) == 1, second.stderr
+    assert "another node named /driveline_node" in second.stderr and "refusing to start" in second.stderr
+    assert "driveline_node ready" not in second.stderr and "Traceback" not in second.stderr
+    assert first.alive()
+    # under another name it runs beside the first one
+    third = start_node("-r", "__node:=driveline_node_b")
+    assert third.alive() and first.alive()
+
+
+def test_second_publisher_on_an_output_topic_is_an_error_on_diagnostics(start_node, client):
+    start_node()
+    client.watch_diagnostics()
+    client.wait_diagnostics(1, timeout=10)
+    assert client.latest_status(": pacing")[0] != ERROR
+    intruder = client.node.create_publisher(WrenchStamped, "wheel_torque/left", qos_profile_sensor_data)
+
+    def flagged():
+        try:
+            lvl, msg, d = client.latest_status(": pacing")
+        except AssertionError:
+            return False
+        return lvl == ERROR and "2 publishers on /wheel_torque/left" in d["duplicate"]
+
+    client.spin_until(flagged, 15, "the pacing status to report the second publisher")
+    client.node.destroy_publisher(intruder)
+    client.spin_until(lambda: client.latest_status(": pacing")[2]["duplicate"] == "", 15,
+                      "the duplicate to clear")
+
+
+def _set_param(client, name, value):
+    from rcl_interfaces.msg import Parameter as P, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    if isinstance(value, bool):
+        pv = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    else:
+        pv = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=float(value))
+    cli = client.node.create_client(SetParameters, "/driveline_node/set_parameters")
+    assert cli.wait_for_service(timeout_sec=10.0)
+    fut = cli.call_async(SetParameters.Request(parameters=[P(name=name, value=pv)]))
+    client.spin_until(fut.done, 10, "set_parameters")
+    return fut.result().results[0]
+
+
+def test_use_sim_time_cannot_be_switched_while_running(start_node, client):
+    node = start_node()
+    res = _set_param(client, "use_sim_time", True)
+    assert not res.successful and "fixed at start" in res.reason and "use_sim_time:=true" in res.reason
+    got: list = []
+    client.node.create_subscription(WrenchStamped, "wheel_torque/left", got.append, qos_profile_sensor_data)
+    client.spin_until(lambda: len(got) >= 200, 10, "outputs still flowing after the refused switch")
+    client.watch_diagnostics()
+    client.wait_diagnostics(1, timeout=5)
+    _, _, d = client.latest_status(": pacing")
+    assert d["use_sim_time"] == "false" and abs(fnum(d["drift_ms"])) < 0.011
+    assert node.alive()
+
+
+def test_joint_states_at_its_own_rate(start_node, client):
+    from sensor_msgs.msg import JointState
+
+    start_node()
+    torque: list = []
+    joints: list = []
+    client.node.create_subscription(WrenchStamped, "wheel_torque/left", torque.append, qos_profile_sensor_data)
+    client.node.create_subscription(JointState, "joint_states", joints.append, qos_profile_sensor_data)
+    client.spin_until(lambda: len(joints) >= 60, 15, "60 joint_states messages")
+
+    def stamps(msgs):
+        return np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in msgs])
+
+    # joint_states on the 10 ms grid of simulated time (100 Hz default), wheel torques every tick
+    dj = np.diff(stamps(joints)[5:])
+    assert abs(np.median(dj) - 0.010) < 0.0015, np.median(dj)
+    assert abs(np.median(np.diff(stamps(torque)[5:])) - 0.001) < 0.0002
+    assert set(joints[-1].name) >= {"J1", "J9L", "J9R"} and len(joints[-1].effort) == 13
+    # live parameter: off
+    assert _set_param(client, "joint_states_rate_hz", 0.0).successful
+    client.spin(0.3)
+    n = len(joints)
+    client.spin(0.5)
+    assert len(joints) == n
+
+
+FLOOD = """
+import math, random, sys, time, rclpy
+from std_msgs.msg import Float64
+rclpy.init()
+n = rclpy.create_node("input_flood")
+pubs = [n.create_publisher(Float64, t, 10) for t in ("clutch_pedal", "throttle")]
+time.sleep(1.0)
+rnd = random.Random(3); bad = [math.nan, math.inf, -math.inf, 2.0]
+m = Float64(); sent = 0; t0 = time.monotonic()
+while time.monotonic() - t0 < float(sys.argv[1]):
+    for _ in range(20):
+        for p in pubs:
+            m.data = rnd.choice(bad) if rnd.random() < 0.3 else rnd.random()
+            p.publish(m)
+        sent += 1
+print(f"flood sent {sent} per topic in {time.monotonic() - t0:.2f} s", flush=True)
+"""
+
+
+def test_input_flood_keeps_the_output_rate(start_node, client, procs):
+    """Both inputs flooded as fast as one Python process can (NaN, inf, out of range among
+    the values): the ticks keep their rate, excess samples are coalesced and counted."""
+    import re
+
+    node = start_node()
+    client.watch_diagnostics()
+    client.wait_diagnostics(1, timeout=10)
+    flood = procs.start([sys.executable, "-c", FLOOD, "6"])
+    start = time.monotonic()
+    i0 = i1 = None
+    while flood.alive() and time.monotonic() - start < 40:
+        client.spin(0.05)
+        if i0 is None and time.monotonic() - start > 2.5:  # 1 s set-up + 1.5 s of flood
+            i0 = len(client.diags)
+    i1 = len(client.diags)  # windows that ended while the flood went on
+    assert flood.wait(timeout=10) == 0, flood.stderr
+    sent, secs = map(float, re.search(r"flood sent (\d+) per topic in ([\d.]+) s", flood.stdout).groups())
+    assert sent / secs > 2000.0, flood.stdout  # a real flood: > 2 kHz per topic
+    rates = []
+    for arr in client.diags[i0:i1]:
+        for st in arr.status:
+            if st.name.endswith(": pacing"):
+                rates.append(fnum({kv.key: kv.value for kv in st.values}["tick_rate_hz"]))
+    # before: 38-93 Hz under a 10 kHz flood; a loaded 2-core machine still gives > 500
+    assert len(rates) >= 3 and min(rates) > 500.0, rates
+    client.wait_diagnostics(1, timeout=5)
+    lvl, msg, d = client.latest_status(": inputs")
+    assert int(d["coalesced_total"]) > 1000, d
+    assert int(d["rejected_clutch_pedal_nan"]) > 100 and int(d["rejected_throttle_infinite"]) > 100
+    assert node.alive() and "Traceback" not in node.stderr

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.ros
 
 PKG, EXE = "ros_driveline", "driveline_node"
 SOURCES = ["pyproject.toml", "setup.py", "setup.cfg", "package.xml", "README.md", "resource", "launch",
-           "config", "ros_driveline", "sim_core", "can_bridge"]
+           "config", "urdf", "ros_driveline", "sim_core", "can_bridge"]
 
 
 def _copy_sources(dst: Path) -> Path:
@@ -54,6 +54,7 @@ def _check_share(prefix: Path) -> None:
     assert (prefix / "share" / PKG / "package.xml").is_file()
     assert (prefix / "share" / PKG / "launch" / "driveline.launch.py").is_file()
     assert (prefix / "share" / PKG / "config" / "driveline_params.yaml").is_file()
+    assert (prefix / "share" / PKG / "urdf" / "driveline.urdf").is_file()
 
 
 def _run_help(exe: Path, env: dict, cwd: Path) -> str:
@@ -115,3 +116,22 @@ def test_pip_install_gives_working_command(tmp_path, ros_env, start_node):
     assert node.wait(timeout=10) == 0
     node_cmd = start_node(exe=str(cmd), env=env, cwd=str(tmp_path))  # and the console script itself
     assert node_cmd.alive()
+
+
+def test_editable_venv_gets_the_layout_ros2_run_resolves(tmp_path, ros_env):
+    """The README's .venv is an editable install (no data files): tools/ament_layout.py
+    (run by tools/venv.sh) adds them, so AMENT_PREFIX_PATH=<venv> makes `ros2 run` work."""
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    (venv / "bin" / EXE).symlink_to(VENV_BIN / EXE)  # the editable install's console script
+    out = subprocess.run(["python3", str(REPO / "tools" / "ament_layout.py"), str(venv)], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    _check_share(venv)
+    env = dict(ros_env, AMENT_PREFIX_PATH=str(venv))
+    exe = _resolve(str(venv), env)
+    _run_help(exe, env, tmp_path)
+    # idempotent, and the venv of this test run has it too (tools/venv.sh ran it)
+    assert subprocess.run(["python3", str(REPO / "tools" / "ament_layout.py"), str(venv)]).returncode == 0
+    if (Path(sys.prefix) / "share" / PKG).exists():
+        _check_share(Path(sys.prefix))

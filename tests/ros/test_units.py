@@ -146,3 +146,110 @@ def test_package_xml_is_valid_ament_python():
     assert pkg.version == version
     assert (REPO / "resource" / "ros_driveline").is_file()
     assert "install_scripts=$base/lib/ros_driveline" in (REPO / "setup.cfg").read_text()
+
+
+def test_wrench_wire_bytes_decode_as_the_message():
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    from ros_driveline.wire import WrenchStampedWire
+
+    for frame in ("wheel_front_left", "wheel_front_right", "a", "abcdefg"):  # every padding length
+        t = 1797401218.123456789
+        b = WrenchStampedWire(frame).pack(t, -2345.5, 1903.25)
+        m = deserialize_message(b, WrenchStamped)
+        assert m.header.frame_id == frame and m.header.stamp.sec == 1797401218
+        assert abs(m.header.stamp.nanosec - 123456789) <= 200  # float seconds: ~0.2 us at 1.8e9 s
+        assert (m.wrench.force.x, m.wrench.torque.y) == (-2345.5, 1903.25)
+        assert (m.wrench.force.y, m.wrench.force.z, m.wrench.torque.x, m.wrench.torque.z) == (0.0,) * 4
+        assert len(b) == len(serialize_message(m))  # the layout rmw_fastrtps writes
+
+
+def test_params_file_checks(tmp_path):
+    from ros_driveline.startup import params_file_error
+
+    def err(text):
+        p = tmp_path / "p.yaml"
+        p.write_text(text)
+        return params_file_error(["driveline_node", "--ros-args", "--params-file", str(p)])
+
+    assert params_file_error(["x", "--ros-args", "--params-file", str(REPO / "config" / "driveline_params.yaml")]) is None
+    assert err("/ns:\n  driveline_node:\n    ros__parameters: {pacing: lockstep}\n") is None  # nested namespace
+    assert "no such file" in params_file_error(["x", "--ros-args", "--params-file", str(tmp_path / "nope.yaml")])
+    assert "malformed YAML (line 2" in err("a:\n  b: [1\n")
+    assert "is not a mapping" in err("/**:\n  ros__parameters: 3\n")
+    assert "not a node name" in err("/**: 3\n")
+    assert "needs a file name" in params_file_error(["x", "--ros-args", "--params-file"])
+    assert params_file_error(["x", "--params-file", "nope"]) is None  # not a ROS argument: rclpy's business
+
+
+def test_unknown_parameters_lists_only_strangers():
+    from ros_driveline.startup import unknown_parameters
+
+    got = unknown_parameters({"pacing": 1, "use_sim_time": 1, "qos_overrides./x.publisher.depth": 1, "pacnig": 1},
+                             ["pacing"])
+    assert got == ["pacnig"]
+
+
+def test_taken_by_tick_group_keeps_subscriptions_out_of_the_executor(ros_env):
+    """The executor never runs (or waits on) the node's input subscriptions; take works."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from std_msgs.msg import Float64
+
+    from ros_driveline.node import TakenByTick
+
+    ctx = Context()
+    rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        n = rclpy.create_node("taken_by_tick_test", context=ctx)
+        called = []
+        sub = n.create_subscription(Float64, "tbt", called.append, 10, callback_group=TakenByTick())
+        pub = n.create_publisher(Float64, "tbt", 10)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(n)
+        for _ in range(20):
+            pub.publish(Float64(data=0.5))
+            ex.spin_once(timeout_sec=0.02)
+        assert called == []
+        with sub.handle:
+            taken = sub.handle.take_message(sub.msg_type, False)
+        assert taken is not None and taken[0].data == 0.5 and "received_timestamp" in taken[1]
+        ex.shutdown()
+        n.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_urdf_describes_the_wheel_frames():
+    import xml.etree.ElementTree as ET
+
+    from sim_core import INERTIAS
+
+    from ros_driveline.node import FRAME_LEFT, FRAME_RIGHT
+
+    root = ET.parse(REPO / "urdf" / "driveline.urdf").getroot()
+    links = {e.get("name") for e in root.iter("link")}
+    assert {"base_link", FRAME_LEFT, FRAME_RIGHT} <= links
+    joints = {e.get("name"): e for e in root.iter("joint")}
+    for side, frame in (("L", FRAME_LEFT), ("R", FRAME_RIGHT)):
+        j = joints[f"J9{side}"]  # named as the joint_states entry, so robot_state_publisher turns it
+        assert f"J9{side}" in INERTIAS and j.get("type") == "continuous"
+        assert j.find("parent").get("link") == frame and j.find("axis").get("xyz") == "0 1 0"
+        mount = [e for e in joints.values() if e.find("child").get("link") == frame]
+        assert len(mount) == 1 and mount[0].get("type") == "fixed"  # the wrench frame does not rotate
+    for j in joints.values():
+        assert j.find("parent").get("link") in links and j.find("child").get("link") in links
+
+
+def test_package_xml_names_real_rosdep_keys():
+    import catkin_pkg.package
+
+    pkg = catkin_pkg.package.parse_package(str(REPO / "package.xml"))
+    deps = {d.name for d in pkg.exec_depends}
+    # rosdistro rosdep/python.yaml keys for the PyPI dependencies that have one
+    assert {"python3-numba", "python3-can", "python3-cantools-pip", "python3-rosbags-pip", "mcap-ros2-support",
+            "python3-numpy", "python3-scipy", "python3-yaml", "python3-matplotlib", "python3-tqdm"} <= deps
+    assert "python-can-remote" in (REPO / "package.xml").read_text()  # named as having no key
