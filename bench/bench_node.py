@@ -42,6 +42,7 @@ import json
 import math
 import os
 import random
+import re
 import signal
 import socket
 import struct
@@ -374,7 +375,9 @@ def run(a: argparse.Namespace) -> dict:
     prefix = ["chrt", "-f", str(a.chrt)] if a.chrt else []
     exe = VENV_BIN / "driveline_node"  # the console script; the module if it is being reinstalled
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "ros_driveline.node"]
-    params = ["publish_rate_hz:=1000.0", f"realtime_priority:={a.rt_priority}"]
+    params = ["publish_rate_hz:=1000.0"]
+    if a.rt_priority is not None:
+        params.append(f"realtime_priority:={a.rt_priority}")
     params += can_inputs.node_params() if can_inputs else []
     node = subprocess.Popen(prefix + cmd + ["--ros-args"] + [x for p in params for x in ("-p", p)],
                             stdout=log, stderr=subprocess.STDOUT, start_new_session=True, cwd=str(REPO), env=env)
@@ -383,7 +386,13 @@ def run(a: argparse.Namespace) -> dict:
         if can_inputs:
             can_inputs.connect()
         client = Client(can_inputs)
-        return measure(a, node, client, env, idle, domain)
+        r = measure(a, node, client, env, idle, domain)
+        log.flush()
+        log.seek(0)
+        text = log.read()
+        m = re.search(r"pacing thread runs SCHED_FIFO priority (\d+)", text)
+        r["pacing_thread"] = f"SCHED_FIFO {m.group(1)}" if m else "normal scheduling"
+        return r
     finally:
         if client is not None:
             client.close()
@@ -520,8 +529,9 @@ def main(argv=None) -> int:
                     help="can: the node reads its inputs from a python-can-remote bus on 127.0.0.1")
     ap.add_argument("--json", action="store_true", help="print one JSON line")
     ap.add_argument("--quiet", action="store_true", help="no progress line on stderr")
-    ap.add_argument("--rt-priority", type=int, default=0, metavar="N",
-                    help="start the node with realtime_priority:=N (SCHED_FIFO pacing thread; default 0 = off)")
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="N",
+                    help="start the node with realtime_priority:=N (default: the node's default, 50 where "
+                         "permitted; 0 = normal scheduling)")
     ap.add_argument("--chrt", type=int, default=0, metavar="N",
                     help="start the whole node process under `chrt -f N` (every thread SCHED_FIFO; default off)")
     ap.add_argument("--bare-loop", type=float, help=argparse.SUPPRESS)  # helper process modes

@@ -8,7 +8,7 @@
     publish_rate_hz: 1000.0
     pacing: realtime                 # realtime | lockstep
     input_timeout_s: 0.1
-    realtime_priority: 0             # SCHED_FIFO 1..99 for the pacing thread; 0 = normal
+    realtime_priority: 50            # SCHED_FIFO 1..99 for the pacing thread (where permitted); 0 = normal
     input_source: ros                # ros | can
     can_interface: virtual
     can_channel: vcan0

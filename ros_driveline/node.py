@@ -105,8 +105,9 @@ PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None, bool, str]] = 
                None, True, "one of: realtime, lockstep"),
     "input_timeout_s": (0.1, "an input older than this is reported stale in diagnostics, s",
                         (0.001, 3600.0), False, ""),
-    "realtime_priority": (0, "SCHED_FIFO priority 1..99 of the wall-clock pacing thread (needs "
-                          "CAP_SYS_NICE); 0 = normal scheduling", None, True, "0..99"),
+    "realtime_priority": (50, "SCHED_FIFO priority 1..99 of the wall-clock pacing thread (needs "
+                           "CAP_SYS_NICE or an rtprio limit; falls back to normal scheduling with a "
+                           "warning); 0 = normal scheduling", None, True, "0..99"),
     "input_source": ("ros", "where driver inputs come from: ros (topics) or can (can_bridge)",
                      None, True, "one of: ros, can"),
     "can_interface": ("virtual", "python-can interface for input_source=can", None, True, ""),
@@ -167,7 +168,7 @@ class DrivelineNode(Node):
         self.bridge = None
         self._warn = Throttle(WARN_PERIOD_S)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self._lock = threading.Lock()  # the simulation, the input queue and the statistics
+        self._lock = threading.RLock()  # the simulation, the input queue and the statistics
         self._stop = threading.Event()
         self.use_sim_time = bool(self.get_parameter("use_sim_time").value)
 
@@ -211,8 +212,12 @@ class DrivelineNode(Node):
             self.timer = self.create_timer(self.period_s, self._tick_guarded)
         else:
             self._thread = threading.Thread(target=self._pace_loop, name="driveline-pacing", daemon=True)
-        # diagnostics run on the steady clock so they keep coming without /clock
-        self.diag_timer = self.create_timer(DIAG_PERIOD_S, self._publish_diagnostics, clock=self._steady)
+        # Diagnostics on the steady clock, so they keep coming without /clock. With the pacing
+        # thread they are built there, between ticks: Python in the executor thread would
+        # hold the GIL the ticks need (and, preempted, keep a real-time thread waiting).
+        self.diag_timer = None
+        if self._thread is None:
+            self.diag_timer = self.create_timer(DIAG_PERIOD_S, self._publish_diagnostics, clock=self._steady)
         settings = (f"pacing={self.p['pacing']} rate={self.p['publish_rate_hz']:g} Hz "
                     f"joint_states={self.p['joint_states_rate_hz']:g} Hz "
                     f"input_source={self.p['input_source']} launch_speed={self.p['launch_speed_rpm']:g} r/min "
@@ -459,9 +464,12 @@ class DrivelineNode(Node):
                 os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # this thread only
                 self.get_logger().info(f"pacing thread runs SCHED_FIFO priority {prio}")
             except (OSError, AttributeError) as exc:
-                self.get_logger().warning(f"realtime_priority {prio} not applied ({exc}); normal scheduling")
+                self.get_logger().warning(
+                    f"realtime_priority {prio} not applied ({getattr(exc, 'strerror', None) or exc}: needs "
+                    "CAP_SYS_NICE or an rtprio limit, e.g. `ulimit -r 50`); pacing thread at normal scheduling")
         _fine_timer_slack()
         next_t = time.monotonic() + period
+        next_diag = next_t + DIAG_PERIOD_S
         while not self._stop.is_set():
             delay = next_t - time.monotonic()
             if delay > 0:
@@ -469,6 +477,9 @@ class DrivelineNode(Node):
             if self._stop.is_set():
                 break
             self._tick_guarded()
+            if next_t >= next_diag:
+                next_diag = max(next_diag, next_t) + DIAG_PERIOD_S
+                self._publish_diagnostics()
             next_t += period
             behind = time.monotonic() - next_t
             if behind > period:  # missed whole periods: the next tick catches them up
@@ -595,36 +606,37 @@ class DrivelineNode(Node):
         return response
 
     # -- another node with our name -----------------------------------------------------------
-    def _same_name_nodes(self) -> int:
+    def _duplicates(self) -> list[str]:
+        """What else runs as this node: nodes of the same name, other publishers on our outputs."""
         me = (self.get_name(), self.get_namespace())
-        return sum(1 for n in self.get_node_names_and_namespaces() if n == me)
-
-    def _refuse_duplicate_name(self) -> None:
-        """Refuse to start next to a running node of the same fully-qualified name: both
-        would publish on the same topics and every client would mix two simulations."""
-        end = self._t_created + DISCOVERY_S
-        while True:
-            if self._same_name_nodes() > 1 or any(self.count_publishers(t) > 1 for t in self._output_topics):
-                raise StartupRefused(
-                    f"another node named {self.get_fully_qualified_name()} (or another publisher on "
-                    f"{', '.join(self._output_topics)}) is already running in ROS_DOMAIN_ID "
-                    f"{os.environ.get('ROS_DOMAIN_ID', '0')}; refusing to start a second one (stop it, or "
-                    "give this one another name or namespace: --ros-args -r __node:=NAME or -r __ns:=/NS)")
-            if time.monotonic() >= end:
-                return
-            time.sleep(0.05)
-
-    def _check_duplicates(self) -> None:
-        """While running (1 Hz): a second publisher on an output topic is an error on diagnostics."""
         found = []
-        n = self._same_name_nodes()
+        n = sum(1 for x in self.get_node_names_and_namespaces() if x == me)
         if n > 1:
             found.append(f"{n} nodes named {self.get_fully_qualified_name()}")
         for t in self._output_topics:
             c = self.count_publishers(t)
             if c > 1:
                 found.append(f"{c} publishers on {t}")
-        was, self.duplicate = self.duplicate, ("; ".join(found) or None)
+        return found
+
+    def _refuse_duplicate_name(self) -> None:
+        """Refuse to start next to a running node of the same fully-qualified name, or
+        another publisher of our outputs: every client would mix two simulations."""
+        end = self._t_created + DISCOVERY_S  # the graph needs a moment to show the others
+        while True:
+            found = self._duplicates()
+            if found:
+                raise StartupRefused(
+                    f"{'; '.join(found)} in ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: another "
+                    "driveline_node (or another source of its topics) is already running; refusing to start a "
+                    "second one (stop it, or start this one in another namespace: --ros-args -r __ns:=/NS)")
+            if time.monotonic() >= end:
+                return
+            time.sleep(0.05)
+
+    def _check_duplicates(self) -> None:
+        """While running (1 Hz): a second source of our outputs is an error on diagnostics."""
+        was, self.duplicate = self.duplicate, ("; ".join(self._duplicates()) or None)
         if self.duplicate and self.duplicate != was:
             self.get_logger().error(f"{self.duplicate}: another node runs under this name or publishes on this "
                                     "node's output topics; clients now mix two sources")
@@ -754,8 +766,9 @@ class DrivelineNode(Node):
 
     def _publish_diagnostics(self) -> None:
         try:
-            self._check_duplicates()
-            statuses = self.diagnostics_values()
+            with self._lock:
+                self._check_duplicates()
+                statuses = self.diagnostics_values()
             self.pub_diag.publish(D.array(self.get_clock().now().to_msg(), statuses))
         except Exception as exc:  # diagnostics must never take the node down
             self._warn_throttled("diag", f"diagnostics failed: {exc!r}")

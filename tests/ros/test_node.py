@@ -410,11 +410,15 @@ def test_second_node_of_the_same_name_refuses_to_start(start_node, procs, client
 
     second = procs.start([NODE_EXE, "--ros-args", "-p", "publish_rate_hz:=1000.0"])
     assert second.wait(timeout=60) == 1, second.stderr
-    assert "another node named /driveline_node" in second.stderr and "refusing to start" in second.stderr
+    assert "2 nodes named /driveline_node" in second.stderr and "refusing to start" in second.stderr
+    assert len(second.stderr.strip().splitlines()) == 1, second.stderr
     assert "driveline_node ready" not in second.stderr and "Traceback" not in second.stderr
     assert first.alive()
-    # under another name it runs beside the first one
-    third = start_node("-r", "__node:=driveline_node_b")
+    # another name in the same namespace would still publish on the same topics: refused too
+    renamed = procs.start([NODE_EXE, "--ros-args", "-r", "__node:=driveline_node_b"])
+    assert renamed.wait(timeout=60) == 1 and "2 publishers on /wheel_torque/left" in renamed.stderr
+    # in another namespace it runs beside the first one
+    third = start_node("-r", "__ns:=/rig2")
     assert third.alive() and first.alive()
 
 

@@ -176,7 +176,7 @@ def test_params_file_checks(tmp_path):
     assert params_file_error(["x", "--ros-args", "--params-file", str(REPO / "config" / "driveline_params.yaml")]) is None
     assert err("/ns:\n  driveline_node:\n    ros__parameters: {pacing: lockstep}\n") is None  # nested namespace
     assert "no such file" in params_file_error(["x", "--ros-args", "--params-file", str(tmp_path / "nope.yaml")])
-    assert "malformed YAML (line 2" in err("a:\n  b: [1\n")
+    assert "malformed YAML (line 3, column 1)" in err("a:\n  b: [1\n")
     assert "is not a mapping" in err("/**:\n  ros__parameters: 3\n")
     assert "not a node name" in err("/**: 3\n")
     assert "needs a file name" in params_file_error(["x", "--ros-args", "--params-file"])
