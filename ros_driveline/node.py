@@ -52,7 +52,7 @@ PACING_MODES = ("realtime", "lockstep")
 INPUT_SOURCES = ("ros", "can")
 FRAME_LEFT, FRAME_RIGHT = "wheel_front_left", "wheel_front_right"
 DIAG_PERIOD_S = 1.0
-DISCOVERY_S = 1.0  # graph settle time before the duplicate-name check at start
+DISCOVERY_S = 1.5  # graph settle time before the duplicate-name check at start (localhost: < 1 s)
 WARN_PERIOD_S = 1.0
 
 DIAG_TOPIC = "/diagnostics"  # absolute: the aggregator and rqt_robot_monitor read /diagnostics
@@ -619,24 +619,31 @@ class DrivelineNode(Node):
                 found.append(f"{c} publishers on {t}")
         return found
 
+    @staticmethod
+    def _refusal(found: list[str]) -> StartupRefused:
+        return StartupRefused(
+            f"{'; '.join(found)} in ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: another "
+            "driveline_node (or another source of its topics) is already running; refusing to run a "
+            "second one (stop it, or start this one in another namespace: --ros-args -r __ns:=/NS)")
+
     def _refuse_duplicate_name(self) -> None:
         """Refuse to start next to a running node of the same fully-qualified name, or
-        another publisher of our outputs: every client would mix two simulations."""
-        end = self._t_created + DISCOVERY_S  # the graph needs a moment to show the others
+        another publisher of our outputs: every client would mix two simulations. The
+        graph may take longer than this to show the others: _check_duplicates goes on."""
+        end = self._t_created + DISCOVERY_S
         while True:
             found = self._duplicates()
             if found:
-                raise StartupRefused(
-                    f"{'; '.join(found)} in ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: another "
-                    "driveline_node (or another source of its topics) is already running; refusing to start a "
-                    "second one (stop it, or start this one in another namespace: --ros-args -r __ns:=/NS)")
+                raise self._refusal(found)
             if time.monotonic() >= end:
                 return
             time.sleep(0.05)
 
     def _check_duplicates(self) -> None:
-        """While running (1 Hz): a second source of our outputs is an error on diagnostics."""
-        was, self.duplicate = self.duplicate, ("; ".join(self._duplicates()) or None)
+        """1 Hz while running: a newcomer refuses at its start, but one that started at the
+        same instant, or a bag player on our topics, is an ERROR on diagnostics."""
+        found = self._duplicates()
+        was, self.duplicate = self.duplicate, ("; ".join(found) or None)
         if self.duplicate and self.duplicate != was:
             self.get_logger().error(f"{self.duplicate}: another node runs under this name or publishes on this "
                                     "node's output topics; clients now mix two sources")

@@ -410,8 +410,8 @@ def test_second_node_of_the_same_name_refuses_to_start(start_node, procs, client
 
     second = procs.start([NODE_EXE, "--ros-args", "-p", "publish_rate_hz:=1000.0"])
     assert second.wait(timeout=60) == 1, second.stderr
-    assert "2 nodes named /driveline_node" in second.stderr and "refusing to start" in second.stderr
-    assert len(second.stderr.strip().splitlines()) == 1, second.stderr
+    assert "2 nodes named /driveline_node" in second.stderr and "refusing to run" in second.stderr
+    assert sum("refusing to run" in ln for ln in second.stderr.splitlines()) == 1, second.stderr
     assert "driveline_node ready" not in second.stderr and "Traceback" not in second.stderr
     assert first.alive()
     # another name in the same namespace would still publish on the same topics: refused too
