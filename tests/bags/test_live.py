@@ -163,7 +163,8 @@ def test_record_running_node(node, ros_env, tmp_path):
     rec = read_bag(out)
     assert rec.metadata["source"] == "record"
     assert rec.metadata["node_parameters"]["launch_speed_rpm"] == 2400.0
-    assert rec.topics[T.JOINT_STATES][1] > 500 and rec.topics[T.THROTTLE][1] > 50
+    # 3 s: wheel torques at 1 kHz, joint_states at the node's default 100 Hz
+    assert rec.topics[T.WHEEL_LEFT][1] > 500 and rec.topics[T.JOINT_STATES][1] > 200 and rec.topics[T.THROTTLE][1] > 50
     assert rec.joint_names and len(rec.channels) == 43
     j1 = rec.channels[f"{T.JOINT_STATES}.velocity.J1"].values
     assert j1[-1] > 1.3 * j1[0]  # the throttle revved the engine
