@@ -60,10 +60,16 @@ def _j10(side: str) -> int:
     return INERTIAS.index("J10L" if side == "LH" else "J10R")
 
 
+_J10: tuple[int, int] | None = None  # (LH, RH): looked up once, output_signals runs every 2 ms
+
+
 def output_signals(out: "Outputs", fz_n: float, input_stale: bool, diverged: bool) -> dict[str, float]:
     """Physical value of every simulator-sent DBC signal (see the DBC comments for the
     sign conventions: REP-103 vehicle axes for both wheels)."""
-    jl, jr = _j10("LH"), _j10("RH")
+    global _J10
+    if _J10 is None:
+        _J10 = (_j10("LH"), _j10("RH"))
+    jl, jr = _J10
     v = {
         "ENG_Speed": out.engine_speed_rpm,
         "ENG_Torque": out.engine_torque_nm,
