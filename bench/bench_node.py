@@ -312,7 +312,8 @@ class Client:
                         self.window_diags.append(self.diag[kind])
 
     def run(self, seconds: float, node: subprocess.Popen, pulses: bool = False, flood: bool = False) -> None:
-        """Poll every 2 ms; 100 Hz inputs (unless flooded); throttle pulses 20 ms every 250 ms."""
+        """Poll every 2 ms; 100 Hz inputs (unless flooded); throttle pulses 10 ms every 100 ms
+        (20 steps a second; short enough that the engine stays near idle)."""
         end = time.monotonic() + seconds
         next_edge = time.monotonic() + 0.25 if pulses else None
         while time.monotonic() < end:
@@ -320,7 +321,7 @@ class Client:
             if next_edge is not None and t >= next_edge and self.edge is None:
                 up = self.throttle == 0.0
                 self.throttle = 1.0 if up else 0.0
-                next_edge = t + (0.02 if up else 0.23)
+                next_edge = t + (0.01 if up else 0.09)
                 self.edge = (time.time_ns(), up)
                 self.send_inputs(1.0, self.throttle)
                 self.next_input = t + 0.01

@@ -46,7 +46,7 @@ from . import diagnostics as D
 from .inputs import InputChannel, InputQueue, Throttle
 from .pacing import TickStats
 from .startup import params_file_error, unknown_parameters
-from .wire import WrenchStampedWire
+from .wire import WrenchStampedWire, float64_data
 
 PACING_MODES = ("realtime", "lockstep")
 INPUT_SOURCES = ("ros", "can")
@@ -384,14 +384,18 @@ class DrivelineNode(Node):
             for _ in range(2 * INPUT_DEPTH):  # bounded: a publisher may refill while we take
                 try:
                     with sub.handle:
-                        taken = sub.handle.take_message(sub.msg_type, False)
+                        taken = sub.handle.take_message(sub.msg_type, True)  # raw: see wire.py
                 except Exception:  # destroyed at shutdown
                     return
                 if taken is None:
                     break
-                msg, info = taken
+                data, info = taken
+                try:
+                    value = float64_data(data)
+                except ValueError:
+                    value = None  # rejected as wrong_type
                 stamp = self._input_stamp(info, now)
-                if self._accept_input(name, msg.data, stamp):
+                if self._accept_input(name, value, stamp):
                     if good is not None:
                         self.coalesced[name] += 1
                     good = stamp

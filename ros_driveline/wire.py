@@ -1,4 +1,4 @@
-"""The wheel-torque message, serialised by hand (no ROS imports).
+"""The two messages of the tick's hot path, (de)serialised by hand (no ROS imports).
 
 The node sends two ``geometry_msgs/WrenchStamped`` every tick. rclpy's ``publish(msg)``
 converts the Python message field by field before the middleware serialises it; on
@@ -14,6 +14,10 @@ against ``rclpy.serialization``):
     4+n header.frame_id      uint32 length incl. NUL, bytes, NUL
     .. padding to 8 (alignment counts from after the encapsulation header)
     48 wrench.force.x/y/z, wrench.torque.x/y/z  float64
+
+The inputs (``std_msgs/Float64``) are taken raw for the same reason (a third of the cost of
+a take; under a 10 kHz flood the tick takes 20 of them per period): the encapsulation
+header says the byte order, the double follows it.
 """
 from __future__ import annotations
 
@@ -35,3 +39,13 @@ class WrenchStampedWire:
         sec, nsec = divmod(int(round(t_s * 1e9)), 1_000_000_000)
         return self._s.pack(_ENCAPSULATION, sec, nsec, len(self._fid), self._fid,
                             force_x, 0.0, 0.0, 0.0, torque_y, 0.0)
+
+
+_F64 = {0: struct.Struct(">d"), 1: struct.Struct("<d")}  # encapsulation byte 1: 0 = CDR_BE, 1 = CDR_LE
+
+
+def float64_data(cdr: bytes) -> float:
+    """``data`` of a serialised std_msgs/Float64 (ValueError if it is not one)."""
+    if len(cdr) < 12 or cdr[0] != 0 or cdr[1] not in _F64:
+        raise ValueError(f"not a CDR std_msgs/Float64 ({len(cdr)} bytes)")
+    return _F64[cdr[1]].unpack_from(cdr, 4)[0]

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ast
+import struct
 import math
 import sys
 from pathlib import Path
@@ -253,3 +254,19 @@ def test_package_xml_names_real_rosdep_keys():
     assert {"python3-numba", "python3-can", "python3-cantools-pip", "python3-rosbags-pip", "mcap-ros2-support",
             "python3-numpy", "python3-scipy", "python3-yaml", "python3-matplotlib", "python3-tqdm"} <= deps
     assert "python-can-remote" in (REPO / "package.xml").read_text()  # named as having no key
+
+
+def test_float64_wire_decoding():
+    import math
+
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Float64
+
+    from ros_driveline.wire import float64_data
+
+    for v in (0.0, 0.5, 1.0, -0.2, math.inf, 1e300):
+        assert float64_data(serialize_message(Float64(data=v))) == v
+    assert math.isnan(float64_data(serialize_message(Float64(data=math.nan))))
+    assert float64_data(b"\x00\x00\x00\x00" + struct.pack(">d", 0.25)) == 0.25  # big-endian CDR
+    with pytest.raises(ValueError):
+        float64_data(b"\x00\x01\x00\x00\x01")
