@@ -157,7 +157,12 @@ def _fine_timer_slack() -> None:
 
 
 class DrivelineNode(Node):
-    """The live driveline simulation. All work happens in the executor's thread."""
+    """The live driveline simulation.
+
+    Threads: with the wall clock, a pacing thread does all steady-state work (ticks,
+    inputs, outputs, diagnostics); the executor thread (rclpy.spin in main) only answers
+    parameter and ~/reset requests. With use_sim_time, timers in the executor do it all.
+    """
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("driveline_node", **kwargs)
