@@ -28,7 +28,7 @@ from rclpy.callback_groups import CallbackGroup
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
@@ -836,7 +836,12 @@ def main(argv: list[str] | None = None) -> int:
     code = 0
     try:
         node = DrivelineNode()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        # not rclpy.spin: with the wall clock nothing in the executor wakes it regularly, and
+        # a shutdown wake-up that rclpy missed (1 SIGTERM in ~20 here) left it waiting for ever
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=1.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupRefused as exc:
