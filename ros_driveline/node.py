@@ -52,7 +52,7 @@ PACING_MODES = ("realtime", "lockstep")
 INPUT_SOURCES = ("ros", "can")
 FRAME_LEFT, FRAME_RIGHT = "wheel_front_left", "wheel_front_right"
 DIAG_PERIOD_S = 1.0
-DISCOVERY_S = 1.5  # graph settle time before the duplicate-name check at start (localhost: < 1 s)
+DISCOVERY_S = 3.0  # look for a duplicate until this long after creation (usually seen in < 1 s; 1.5 s once missed it)
 WARN_PERIOD_S = 1.0
 
 DIAG_TOPIC = "/diagnostics"  # absolute: the aggregator and rqt_robot_monitor read /diagnostics
