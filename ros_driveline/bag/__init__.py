@@ -4,17 +4,27 @@ rosbags; batch making, lock-step regression replay, live replay through the node
 No rclpy here except in :mod:`ros_driveline.bag.live` (record, live replay).
 See docs/bags.md.
 """
-from .check import CheckResult, check_bag, check_report, replay_recording
-from .compare import LIVE, STRICT, Comparison, Tol, compare
-from .errors import (BagCorruptError, BagError, BagExistsError, BagMetadataError, BagNotFoundError,
-                     BagTopicMissingError, BagTypeError)
-from .io import BagWriter, Channel, Recording, read_bag, zoh_inputs
-from .make import make_bag
-from .simrun import REFERENCE, Manoeuvre, lockstep, params_sha256, replay_setup
-
 __all__ = [
     "BagCorruptError", "BagError", "BagExistsError", "BagMetadataError", "BagNotFoundError",
     "BagTopicMissingError", "BagTypeError", "BagWriter", "Channel", "CheckResult", "Comparison", "LIVE",
-    "Manoeuvre", "REFERENCE", "Recording", "STRICT", "Tol", "check_bag", "check_report", "compare",
+    "Manoeuvre", "REFERENCE", "Recording", "STRICT", "Tol", "check_bag", "check_report",
     "lockstep", "make_bag", "params_sha256", "read_bag", "replay_recording", "replay_setup", "zoh_inputs",
 ]
+
+_WHERE = {"CheckResult": "check", "check_bag": "check", "check_report": "check", "replay_recording": "check",
+          "LIVE": "compare", "STRICT": "compare", "Comparison": "compare", "Tol": "compare",
+          "BagCorruptError": "errors", "BagError": "errors", "BagExistsError": "errors",
+          "BagMetadataError": "errors", "BagNotFoundError": "errors", "BagTopicMissingError": "errors",
+          "BagTypeError": "errors", "BagWriter": "io", "Channel": "io", "Recording": "io", "read_bag": "io",
+          "zoh_inputs": "io", "make_bag": "make", "REFERENCE": "simrun", "Manoeuvre": "simrun",
+          "lockstep": "simrun", "params_sha256": "simrun", "replay_setup": "simrun"}
+
+
+def __getattr__(name: str):
+    """Lazy: `driveline bag`'s registration must not pay for rosbags and mcap before a bag
+    command runs (the CLI's cold start)."""
+    if name in _WHERE:
+        from importlib import import_module
+
+        return getattr(import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
