@@ -848,8 +848,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"driveline_node: error: {exc}", file=sys.stderr, flush=True)
         code = 1
     except Exception as exc:  # pragma: no cover - last resort, never a bare traceback
-        print(f"driveline_node: fatal: {exc!r}", file=sys.stderr)
-        code = 1
+        if rclpy.ok():
+            print(f"driveline_node: fatal: {exc!r}", file=sys.stderr)
+            code = 1
+        # else: a signal shut the context down between rclpy.ok() and spin_once (its wait set
+        # then fails with "context is not valid"): that is the clean stop that was asked for
     finally:
         if node is not None:
             try:
