@@ -46,10 +46,8 @@ class Comparison:
 def load_measured(path: str | Path) -> Measured:
     """CSV with three columns time [s], LH torque [N m], RH torque [N m]; one header row allowed.
 
-    Parsed by numpy's C reader (a 1 MHz, 10 s DAQ file is 10 million rows); only
+    Parsed by pyarrow's CSV reader (a 1 MHz, 10 s DAQ file is 10 million rows); only
     when that fails does a row-by-row pass find the row to blame."""
-    import io
-
     from .userfiles import read_text
 
     p = Path(path)
@@ -57,8 +55,7 @@ def load_measured(path: str | Path) -> Measured:
     first = next((ln for ln in text[:65536].splitlines() if ln.strip()), "")
     header = 1 if first and not _is_number(first.split(",")[0]) else 0
     try:
-        a = np.loadtxt(io.StringIO(text), delimiter=",", skiprows=_skip_rows(text, header), usecols=(0, 1, 2),
-                       dtype=np.float64, ndmin=2, comments=None, quotechar='"')
+        a = _parse_csv(p, _skip_rows(text, header))
     except (ValueError, IndexError):
         _blame_row(p, text)  # raises with the row; falls through only if every row looks fine
         raise ParameterError(f"{p}: not a CSV of three numeric columns (time_s, lh_nm, rh_nm)") from None
@@ -73,15 +70,37 @@ def load_measured(path: str | Path) -> Measured:
         i = int(np.argmax(steps <= 0))
         raise ParameterError(f"{p}: time column must be strictly increasing (data row {i + 2}: "
                              f"{a[i + 1, 0]!r} after {a[i, 0]!r})")
-    return Measured(a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy(), str(p))
+    return Measured(np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1]), np.ascontiguousarray(a[:, 2]),
+                    str(p))
+
+
+def _parse_csv(path: Path, skip: int) -> np.ndarray:
+    """The first three columns as float64 [rows, 3], by pyarrow's multi-threaded CSV reader
+    (10 million rows in seconds; numpy's loadtxt took ~10 s); ValueError on anything
+    malformed."""
+    import pyarrow as pa
+    from pyarrow import csv as pcsv
+
+    names = ("f0", "f1", "f2")
+    try:
+        table = pcsv.read_csv(
+            path, read_options=pcsv.ReadOptions(skip_rows=skip, autogenerate_column_names=True),
+            convert_options=pcsv.ConvertOptions(include_columns=list(names),
+                                                column_types={c: pa.float64() for c in names}))
+    except (pa.ArrowInvalid, pa.ArrowKeyError, KeyError) as exc:
+        raise ValueError(str(exc)) from None
+    out = np.empty((table.num_rows, 3))
+    for j, c in enumerate(names):
+        out[:, j] = table.column(c).to_numpy()
+    return out
 
 
 def _skip_rows(text: str, header: int) -> int:
-    """Leading blank lines plus the header line."""
+    """Leading blank lines plus the header line (read from the start of the text only)."""
     if not header:
         return 0
     n = 0
-    for ln in text.splitlines():
+    for ln in text[:65536].splitlines():
         n += 1
         if ln.strip():
             return n
