@@ -69,13 +69,7 @@ def _interp_v(xr, P, o, n, out, S, N):
         out[v] = ylo[v] if xv <= lo[v] else top
 
 
-@njit(cache=True, error_model="numpy", _nrt=False)
-def _sat(v):
-    if v > 1.0:
-        return 1.0
-    if v < -1.0:
-        return -1.0
-    return v
+_sat = K._sat
 
 
 @njit(cache=True, error_model="numpy", _nrt=False, inline="always")
