@@ -639,7 +639,9 @@ class DrivelineNode(Node):
         """Refuse to start next to a running node of the same fully-qualified name, or
         another publisher of our outputs: every client would mix two simulations. The
         graph may take longer than this to show the others: _check_duplicates goes on."""
-        end = self._t_created + DISCOVERY_S
+        # at least a second of looking after the simulator is built: on a fresh machine that
+        # build (kernel compile, modes) can outlast the discovery window (seen on a clean clone)
+        end = max(self._t_created + DISCOVERY_S, time.monotonic() + 1.0)
         while True:
             found = self._duplicates()
             if found:
