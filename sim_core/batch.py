@@ -8,7 +8,7 @@ import numpy as np
 from .history import History
 from .params import VehicleModel, load_params
 from .scenario import Scenario
-from .simulator import STEP_S, InitialCondition, Simulator, default_step_s
+from .simulator import STEP_S, InitialCondition, Simulator
 
 
 def simulator_for(scenario: Scenario, params: VehicleModel | None = None, *,
@@ -57,13 +57,21 @@ def simulate(scenario: Scenario, params: VehicleModel | None = None, *, step_s: 
              integrator: str = "rk4") -> History:
     """Run a scenario to its end and return every recorded channel (``integrator`` "rk4", the
     10 us reference, or "fast"; ``step_s`` None = that integrator's default step)."""
-    step_s = step_s if step_s is not None else default_step_s(integrator)
+    from .simulator import check_step_s
+
+    step_s = check_step_s(step_s, integrator)
+    every = max(1, int(round(scenario.record_interval_s / step_s))) * step_s
+    if scenario.duration_s < 10 * every:
+        from .params import ParameterError
+
+        raise ParameterError(f"scenario {scenario.name!r}: {scenario.duration_s:g} s is too short to read anything off "
+                             f"histories recorded every {every:g} s (at least {10 * every:g} s)")
     need = history_bytes(scenario, step_s)
     if need > HISTORY_LIMIT_BYTES:
         from .params import ParameterError
 
         raise ParameterError(
-            f"scenario {scenario.name!r}: {scenario.duration_s:g} s recorded every {scenario.record_interval_s:g} s "
+            f"scenario {scenario.name!r}: {scenario.duration_s:g} s recorded every {every:g} s "
             f"needs {need / 1024**3:.3g} GiB of history in memory, more than the {HISTORY_LIMIT_BYTES / 1024**3:g} GiB "
             f"limit (at most {max_duration_s(scenario.record_interval_s, step_s):.0f} s at this record interval): "
             f"shorten --duration or raise the scenario's record_interval_s")

@@ -35,16 +35,22 @@ def add_integrator_options(p: argparse.ArgumentParser) -> None:
                    help="rk4: fixed 10 us RK4, the study's reference (default); fast: the implicit "
                         "energy-consistent integrator with adaptive sub-steps, >= 20x faster (docs/performance.md)")
     p.add_argument("--step", type=float, metavar="S",
-                   help="step [s]: the RK4 step (default 1e-5), or the fast integrator's macro step, its "
-                        "output grid (default 5e-4)")
+                   help="step [s]: the RK4 step (default 1e-5, 1e-7 .. 1e-4), or the fast integrator's macro "
+                        "step, its output grid (default 5e-4, 1e-5 .. 2e-3)")
 
 
 def integration_from_args(args: argparse.Namespace) -> tuple[str, float | None]:
     """(integrator, step_s or None for its default), validated."""
+    from .simulator import check_step_s
+
+    integrator = getattr(args, "integrator", "rk4")
     step = getattr(args, "step", None)
-    if step is not None and not (math.isfinite(step) and step > 0):
-        raise CommandError(f"--step must be a finite number > 0, got {step!r}")
-    return getattr(args, "integrator", "rk4"), step
+    if step is not None:
+        try:
+            check_step_s(step, integrator)
+        except ValueError as exc:
+            raise CommandError(f"--step: {exc}") from None
+    return integrator, step
 
 
 def params_from_args(args: argparse.Namespace) -> VehicleModel:

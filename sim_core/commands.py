@@ -196,6 +196,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     integrator, step = integration_from_args(args)
     run = dict(jobs=args.jobs, progress=not args.json, integrator=integrator, step_s=step)
     if args.name == studies.CLUTCH_LAW:
+        if any(o.split("=", 1)[0].strip() == "clutch.slip_torque_law" for o in args.set or []):
+            raise CommandError("study clutch-law runs both clutch.slip_torque_law values itself: drop that --set")
         result = studies.run_clutch_law(params, **run)
         write, text = studies.write_clutch_law_outputs, studies.clutch_law_text(result)
     else:
@@ -223,7 +225,9 @@ def cmd_validate(args: argparse.Namespace) -> int:
         from .plots import plot_validation
 
         files.append(str(plot_validation(history, measured, result, d)))
-    return _emit(args, result.as_dict(), report_text(result), files)
+    payload = {"integrator": history.integrator, "step_s": history.step_s, **result.as_dict()}
+    return _emit(args, payload, f"integrator {history.integrator}, step {history.step_s:g} s\n" + report_text(result),
+                 files)
 
 
 # -- sweep -----------------------------------------------------------------------------

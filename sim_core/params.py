@@ -500,6 +500,10 @@ def _check_relations(m: VehicleModel, source: str) -> None:
         fail("clutch.mu_static", f"must be >= clutch.mu_kinetic ({c.mu_static} < {c.mu_kinetic})")
     if c.facing_inner_radius_m >= c.facing_outer_radius_m:
         fail("clutch.facing_inner_radius_m", "must be smaller than clutch.facing_outer_radius_m")
+    if c.effective_radius_m is not None and not (
+            c.facing_inner_radius_m <= c.effective_radius_m <= c.facing_outer_radius_m):
+        fail("clutch.effective_radius_m", f"must lie between the facing radii ({c.facing_inner_radius_m:g} .. "
+                                          f"{c.facing_outer_radius_m:g} m), got {c.effective_radius_m:g}")
     r = c.release
     if len(r.pedal_points) != len(r.clamp_fraction_points) or len(r.pedal_points) < 2:
         fail("clutch.release.pedal_points", "needs >= 2 points and as many as clamp_fraction_points")

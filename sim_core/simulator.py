@@ -30,8 +30,27 @@ FAST_STEP_S = 5e-4  # the fast integrator's macro step (its output grid); sub-st
 INTEGRATORS = ("rk4", "fast")
 
 
+# Steps each integrator is made for [s]. RK4: above ~60 us the reference driveline's damped
+# modes leave its stability region; below 0.1 us a 5 s run takes tens of minutes. fast: its
+# step is the output grid, which must resolve the 5 Hz ringing and the peak to ~1 ms.
+STEP_LIMITS_S = {"rk4": (1e-7, 1e-4), "fast": (1e-5, 2e-3)}
+
+
 def default_step_s(integrator: str) -> float:
     return FAST_STEP_S if integrator == "fast" else STEP_S
+
+
+def check_step_s(step_s, integrator: str) -> float:
+    """The step [s] to use (None = the integrator's default), or ValueError saying why not."""
+    if step_s is None:
+        return default_step_s(integrator)
+    if isinstance(step_s, bool) or not isinstance(step_s, (int, float, np.floating, np.integer)):
+        raise ValueError(f"step_s must be a number of seconds, got {step_s!r}")
+    lo, hi = STEP_LIMITS_S[integrator]
+    if not (math.isfinite(step_s) and lo <= step_s <= hi):
+        raise ValueError(f"step {step_s!r} s is outside {lo:g} .. {hi:g} s, the range the {integrator} integrator "
+                         f"is made for ({'stability and run time' if integrator == 'rk4' else 'its output grid must resolve the ringing and the peak'})")
+    return float(step_s)
 
 
 class SimulationDiverged(RuntimeError):
@@ -61,6 +80,22 @@ def divergence_hint(params: VehicleModel, gear: str, step_s: float) -> str:
 
     fastest = (f"the fastest coupling is {e.name} between {INERTIAS[e.a]} and {INERTIAS[e.b]} "
                f"({w[i] / (2 * math.pi):.3g} Hz, omega*h = {wh:.3g})")
+    try:  # the damped linear driveline: its fastest eigenvalue (over-damped modes count too)
+        from .linear import modes
+
+        c = modes(params, "first").element_damping_nm_s_per_rad
+        G = lm.gradient
+        Minv = np.diag(1.0 / J)
+        n = J.size
+        A = np.block([[np.zeros((n, n)), np.eye(n)],
+                      [-Minv @ G.T @ np.diag(lm.stiffness_nm_per_rad) @ G, -Minv @ G.T @ np.diag(c) @ G]])
+        lam_h = float(np.abs(np.linalg.eigvals(A)).max()) * step_s
+    except Exception:  # noqa: BLE001
+        lam_h = 0.0
+    if lam_h >= RK4_LIMIT and wh < RK4_LIMIT:
+        return (f"likely cause: the {step_s * 1e6:g} us step is too large for this driveline: its fastest "
+                f"damped mode has |lambda|*h = {lam_h:.3g}, RK4 needs < {RK4_LIMIT} (use a smaller step, "
+                f"or --integrator fast)")
     if wh >= RK4_LIMIT:
         return (f"likely cause: the {step_s * 1e6:g} us step is too large for that stiffness/inertia: "
                 f"{fastest}, RK4 needs omega*h < {RK4_LIMIT} (lower the stiffness, raise the inertia, "
@@ -153,9 +188,7 @@ class Simulator:
             raise ParameterError(f"{self.params.source}: the fast integrator has no tyre-road slip model "
                                  f"(the parameter set has a tyre_road section): use --integrator rk4")
         self.integrator = integrator
-        self.step_s = float(step_s) if step_s is not None else default_step_s(integrator)
-        if not (self.step_s > 0 and math.isfinite(self.step_s)):
-            raise ValueError("step_s must be > 0")
+        self.step_s = check_step_s(step_s, integrator)
         self.governor_speed_rpm = governor_speed_rpm
         self.plant = build_plant(self.params, initial.gear, governor_speed_rpm, clamp_rate_n_per_s)
         self._p = K.pack(self.plant)
@@ -273,9 +306,9 @@ class Simulator:
         if self.diverged:
             if self.integrator == "fast":
                 raise SimulationDiverged(
-                    f"simulation diverged at t = {self.time_s:.6f} s: the fast integrator could not solve a "
-                    f"step even at {I.H_MIN_S * 1e6:g} us (an element stiffness or inertia far outside "
-                    f"the model's range?); try --integrator rk4 to see where it goes")
+                    f"the fast integrator could not solve a step at t = {self.time_s:.6f} s even in "
+                    f"{I.H_MIN_S * 1e6:g} us sub-steps: sustained clutch stick-slip (judder, repeated "
+                    f"re-slips) and extreme element values are outside what it handles; use --integrator rk4")
             raise SimulationDiverged(f"simulation diverged at t = {self.time_s:.6f} s (the state became "
                                      f"non-finite); {divergence_hint(self.params, self.initial.gear, self.step_s)}")
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from .params import VehicleModel
+from .simulator import check_step_s
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,8 @@ class VariantResult:
 class StudyResult:
     study: Study
     results: tuple[VariantResult, ...]
+    integrator: str = "rk4"
+    step_s: float = 1e-5
 
     @property
     def nominal(self) -> VariantResult:
@@ -111,7 +114,8 @@ class StudyResult:
                                       "rh": r.peak_time_s[1] - nom.peak_time_s[1]},
                 "clutch_lockup_time_s": r.lockup_time_s,
             })
-        return {"study": self.study.name, "title": self.study.title, "quantity": self.study.quantity, "rows": rows}
+        return {"study": self.study.name, "title": self.study.title, "quantity": self.study.quantity,
+                "integrator": self.integrator, "step_s": self.step_s, "rows": rows}
 
 
 Work = tuple  # (parameters, variant, scenario name, integrator, step_s or None)
@@ -130,9 +134,21 @@ def _run_variant(args: Work) -> VariantResult:
                          h.t.copy(), h.torque("driveshaft_lh").copy(), h.torque("driveshaft_rh").copy())
 
 
+def _check_work(work: list[Work]) -> None:
+    """Refuse before any run starts what a run would refuse (one line, no progress bar)."""
+    from .params import ParameterError
+
+    for params, variant, _, integrator, step_s in work:
+        check_step_s(step_s, integrator)
+        if integrator == "fast" and params.tyre_road is not None:
+            raise ParameterError(f"{params.source}: the fast integrator has no tyre-road slip model (the parameter "
+                                 f"set has a tyre_road section): use --integrator rk4")
+
+
 def _run_all(work: list[Work], jobs: int | None, progress: bool,
              desc: str) -> list[VariantResult]:
     """Run every (parameters, variant, scenario) item, in parallel worker processes."""
+    _check_work(work)
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(work)))
     bar = None
     if progress:
@@ -164,7 +180,8 @@ def run_study(name: str, params: VehicleModel, *, jobs: int | None = None, progr
               scenario: str = "snap_start", integrator: str = "rk4", step_s: float | None = None) -> StudyResult:
     study = get_study(name, params)
     work = [(params, v, scenario, integrator, step_s) for v in study.variants]
-    return StudyResult(study, tuple(_run_all(work, jobs, progress, f"study {name}")))
+    return StudyResult(study, tuple(_run_all(work, jobs, progress, f"study {name}")), integrator,
+                       check_step_s(step_s, integrator))
 
 
 # -- the clutch-law comparison: every study's variants under both slip-torque laws --------
@@ -201,7 +218,8 @@ def run_clutch_law(params: VehicleModel, *, jobs: int | None = None, progress: b
     flat = iter(_run_all(work, jobs, progress, f"study {CLUTCH_LAW}"))
     by_law: dict[str, list[StudyResult]] = {law: [] for law in laws}
     for law, study in plan:
-        by_law[law].append(StudyResult(study, tuple(next(flat) for _ in study.variants)))
+        by_law[law].append(StudyResult(study, tuple(next(flat) for _ in study.variants), integrator,
+                                       check_step_s(step_s, integrator)))
     return ClutchLawResult(laws, {law: tuple(v) for law, v in by_law.items()})
 
 
@@ -220,7 +238,8 @@ def table_text(res: StudyResult) -> str:
     """One study: peak, change from nominal and peak-time shift per variant."""
     d = res.as_dict()
     head = f"{'variant':<22} {_HEAD}"
-    rows = [f"study {res.study.name}: {res.study.title} ({res.study.quantity})", head, "-" * len(head)]
+    rows = [f"study {res.study.name}: {res.study.title} ({res.study.quantity}); integrator {res.integrator}, "
+            f"step {res.step_s:g} s", head, "-" * len(head)]
     rows += [f"{r['label']:<22} {_row_text(r)}" for r in d["rows"]]
     return "\n".join(rows)
 
@@ -229,8 +248,9 @@ def clutch_law_text(res: ClutchLawResult) -> str:
     """Every study, each variant under each law (changes against that law's nominal)."""
     lw = max(len(law) for law in res.laws)
     head = f"{'variant':<22} {'law':<{lw}} {_HEAD}"
+    first = res.by_law[res.laws[0]][0]
     out = [f"study {CLUTCH_LAW}: every study under both clutch slip-torque laws "
-           f"(d = change from the nominal of the same law)"]
+           f"(d = change from the nominal of the same law); integrator {first.integrator}, step {first.step_s:g} s"]
     for i, name in enumerate(STUDIES):
         study = res.by_law[res.laws[0]][i].study
         out += ["", f"{name}: {study.title} ({study.quantity})", head, "-" * len(head)]
@@ -245,13 +265,14 @@ def clutch_law_text(res: ClutchLawResult) -> str:
 
 
 _CSV_COLUMNS = ["label", "value", "lh_peak_nm", "lh_delta_nm", "lh_peak_time_s", "lh_delta_peak_time_s",
-                "rh_peak_nm", "rh_delta_nm", "rh_peak_time_s", "rh_delta_peak_time_s", "clutch_lockup_time_s"]
+                "rh_peak_nm", "rh_delta_nm", "rh_peak_time_s", "rh_delta_peak_time_s", "clutch_lockup_time_s",
+                "integrator", "step_s"]
 
 
-def _csv_row(r: dict) -> list:
+def _csv_row(r: dict, d: dict) -> list:
     return [r["label"], r["value"], r["peak_torque_nm"]["lh"], r["delta_nm"]["lh"], r["peak_time_s"]["lh"],
             r["delta_peak_time_s"]["lh"], r["peak_torque_nm"]["rh"], r["delta_nm"]["rh"], r["peak_time_s"]["rh"],
-            r["delta_peak_time_s"]["rh"], r["clutch_lockup_time_s"]]
+            r["delta_peak_time_s"]["rh"], r["clutch_lockup_time_s"], d["integrator"], d["step_s"]]
 
 
 def _pyplot():
@@ -288,7 +309,8 @@ def write_outputs(res: StudyResult, out: Path) -> list[Path]:
     with table.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(_CSV_COLUMNS)
-        w.writerows(_csv_row(r) for r in res.as_dict()["rows"])
+        d = res.as_dict()
+        w.writerows(_csv_row(r, d) for r in d["rows"])
     return [png, table]
 
 
@@ -326,5 +348,6 @@ def write_clutch_law_outputs(res: ClutchLawResult, out: Path) -> list[Path]:
         w.writerow(["study", "law"] + _CSV_COLUMNS)
         for name in STUDIES:
             for law in res.laws:
-                w.writerows([name, law] + _csv_row(r) for r in d["studies"][name][law]["rows"])
+                sd = d["studies"][name][law]
+                w.writerows([name, law] + _csv_row(r, sd) for r in sd["rows"])
     return [png, table]

@@ -27,7 +27,7 @@ clutch:
   plate_inertia_kg_m2: 0.012     # 228 mm driven plate with damper hub and springs
   faces: 2                       # single plate, two facings
   facing_outer_radius_m: 0.114   # 228 mm facing OD
-  facing_inner_radius_m: 0.078   # 156 mm facing ID -> uniform-pressure radius 0.0973 m
+  facing_inner_radius_m: 0.078   # 156 mm facing ID -> uniform-pressure radius 0.0971 m
   effective_radius_m: null       # derived from the facings (between the study's 0.09 and 0.10 m)
   mu_static: 0.32                # static above kinetic by ~0.05 (organic facings)
   mu_kinetic: 0.27               # the study's nominal

@@ -234,3 +234,17 @@ def test_lock_step_batch_equals_single_runs(params):
         assert hb.lockup_time_s == h1.lockup_time_s and hb.breakaways == h1.breakaways
     with pytest.raises(ValueError, match="differ in duration"):
         simulate_many([base, base.replace(duration_s=0.2)], [params, params])
+
+
+def test_steps_outside_an_integrators_range_are_refused(params, capsys):
+    """A step the integrator is not made for is one clear line, before anything runs."""
+    from sim_core.cli import main
+
+    for argv in (["--integrator", "fast", "--step", "10"], ["--step", "1e-9"], ["--integrator", "fast", "--step", "0"],
+                 ["--duration", "0.0004", "--integrator", "fast"]):
+        assert main(["simulate", *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "error" in err, err
+    for bad in (0, float("nan"), "0.001", True, 1e-6):
+        with pytest.raises(ValueError, match="step"):
+            Simulator(params, integrator="fast", step_s=bad)

@@ -312,7 +312,7 @@ def test_inputs_are_validated_and_divergence_is_reported(params):
             sim.set_inputs(clutch_pedal=bad)
     with pytest.raises(ValueError):
         sim.advance(-1.0)
-    blown = Simulator(params, step_s=2e-3)  # far beyond RK4's stability limit for the stiff meshes
+    blown = Simulator(params, step_s=1e-4)  # beyond RK4's stability limit (~60 us) for the stiff meshes
     blown.set_inputs(clutch_pedal=0.0, throttle=1.0)
     with pytest.raises(SimulationDiverged):
         blown.advance(2.0)
