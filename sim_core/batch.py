@@ -60,6 +60,16 @@ def simulate(scenario: Scenario, params: VehicleModel | None = None, *, step_s: 
     from .simulator import check_step_s
 
     step_s = check_step_s(step_s, integrator)
+    check_run(scenario, step_s)
+    sim = simulator_for(scenario, params, step_s=step_s, integrator=integrator)
+    sim.advance_to(scenario.pedal_release_s)
+    sim.set_inputs(clutch_pedal=0.0)  # the foot slips off the pedal
+    sim.advance_to(scenario.duration_s)
+    return sim.history()
+
+
+def check_run(scenario: Scenario, step_s: float) -> None:
+    """Refuse a run whose history would be too short to read or too big to hold."""
     every = max(1, int(round(scenario.record_interval_s / step_s))) * step_s
     if scenario.duration_s < 10 * every:
         from .params import ParameterError
@@ -75,11 +85,6 @@ def simulate(scenario: Scenario, params: VehicleModel | None = None, *, step_s: 
             f"needs {need / 1024**3:.3g} GiB of history in memory, more than the {HISTORY_LIMIT_BYTES / 1024**3:g} GiB "
             f"limit (at most {max_duration_s(scenario.record_interval_s, step_s):.0f} s at this record interval): "
             f"shorten --duration or raise the scenario's record_interval_s")
-    sim = simulator_for(scenario, params, step_s=step_s, integrator=integrator)
-    sim.advance_to(scenario.pedal_release_s)
-    sim.set_inputs(clutch_pedal=0.0)  # the foot slips off the pedal
-    sim.advance_to(scenario.duration_s)
-    return sim.history()
 
 
 @dataclass(frozen=True)

@@ -219,19 +219,39 @@ def test_filters_equal_scipy_signal():
 
 def test_lock_step_batch_equals_single_runs(params):
     """sim_core.vector: variants of different parameters and scenarios in one call, each
-    equal to its single run (the same arithmetic, operation for operation)."""
-    from sim_core.vector import simulate_many
+    equal to its single run (the same arithmetic, operation for operation): two blocks,
+    the second one padded, with a variant that diverges among them, and the variants the
+    blocks do not take (tyre-road slip, a full-load curve longer than its slot) run alone."""
+    from sim_core.simulator import SimulationDiverged
+    from sim_core.vector import MAX_FL_POINTS, NV, simulate_many
+
+    from .test_sim_tyre import on_road
 
     base = load_scenario("snap_start").replace(duration_s=0.3, record_interval_s=1e-3)
     cases = [(base, params), (base.replace(clamp_ramp_s=0.05), params),
              (base, params.replace({"clutch.slip_torque_law": "capacity", "clutch.mu_kinetic": 0.25})),
-             (base.replace(gear="reverse"), params.replace({"right.halfshaft_stiffness_nm_per_rad": 9000.0}))]
+             (base.replace(gear="reverse"), params.replace({"right.halfshaft_stiffness_nm_per_rad": 9000.0})),
+             (base.replace(throttle=0.4, engine_speed_rpm=1800.0), params.replace({"damper.stop_stiffness_nm_per_rad": 9e4})),
+             # stiff enough that RK4 at 10 us blows up: frozen in the block, reported like the single run
+             (base, params.replace({"gearbox.mesh_stiffness_nm_per_rad": 5e8})),
+             (base, on_road(params)),
+             (base, params.replace({"engine.full_load_speed_rpm": list(np.linspace(0, 6500, MAX_FL_POINTS + 2)),
+                                    "engine.full_load_torque_nm": [0.0] + [200.0] * (MAX_FL_POINTS + 1)}))]
+    cases += [(base, params.replace({"clutch.mu_kinetic": 0.24 + 0.004 * i})) for i in range(NV + 2 - len(cases))]
     many = simulate_many([c[0] for c in cases], [c[1] for c in cases])
-    for (sc, p), hb in zip(cases, many):
-        h1 = simulate(sc, p)
-        np.testing.assert_allclose(hb.data, h1.data, rtol=1e-9, atol=1e-12)
-        np.testing.assert_allclose(hb.peaks, h1.peaks, rtol=1e-9, atol=1e-12)
-        assert hb.lockup_time_s == h1.lockup_time_s and hb.breakaways == h1.breakaways
+    assert len(many) == len(cases) > NV
+    for i, ((sc, p), hb) in enumerate(zip(cases, many)):
+        try:
+            h1 = simulate(sc, p)
+        except SimulationDiverged as exc:
+            assert isinstance(hb, SimulationDiverged), f"case {i}"
+            assert str(hb) == str(exc), f"case {i}"
+            continue
+        assert not isinstance(hb, Exception), f"case {i}: {hb}"
+        np.testing.assert_allclose(hb.data, h1.data, rtol=1e-9, atol=1e-12, err_msg=f"case {i}")
+        np.testing.assert_allclose(hb.peaks, h1.peaks, rtol=1e-9, atol=1e-12, err_msg=f"case {i}")
+        assert hb.lockup_time_s == h1.lockup_time_s and hb.breakaways == h1.breakaways, f"case {i}"
+    assert sum(isinstance(h, SimulationDiverged) for h in many) == 1
     with pytest.raises(ValueError, match="differ in duration"):
         simulate_many([base, base.replace(duration_s=0.2)], [params, params])
 
