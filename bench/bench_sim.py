@@ -29,6 +29,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
+
 from sim_core import load_params, load_scenario, simulate  # noqa: E402
 from sim_core.batch import simulator_for  # noqa: E402
 from sim_core.reference import solve_reference  # noqa: E402
@@ -95,16 +97,20 @@ def main() -> int:
     n_var = a.batch_variants
     bsc = [sc.replace(record_interval_s=1e-3)] * n_var
     bps = [params.replace({"clutch.mu_kinetic": 0.25 + 0.05 * i / max(n_var - 1, 1)}) for i in range(n_var)]
+    t0 = time.perf_counter()
     simulate_many(bsc[:2], bps[:2])
+    batch_load_s = time.perf_counter() - t0  # loads the compiled block kernel (compiles it if the cache is cold)
     t_batch = t_loop = float("inf")
-    for _ in range(max(1, a.repeat // 3)):
+    batch_rel_diff = 0.0
+    for _ in range(max(2, a.repeat // 2)):
         t0 = time.perf_counter()
-        simulate_many(bsc, bps)
+        many = simulate_many(bsc, bps)
         t_batch = min(t_batch, time.perf_counter() - t0)
         t0 = time.perf_counter()
-        for s_, p_ in zip(bsc, bps):
-            simulate(s_, p_)
+        singles = [simulate(s_, p_) for s_, p_ in zip(bsc, bps)]
         t_loop = min(t_loop, time.perf_counter() - t0)
+    for hb, h1 in zip(many, singles):
+        batch_rel_diff = max(batch_rel_diff, float(np.max(np.abs(hb.data - h1.data) / np.maximum(np.abs(h1.data), 1e-12))))
 
     cold_first = cold_start_s()
     cold = min(cold_start_s() for _ in range(3))
@@ -134,6 +140,9 @@ def main() -> int:
         "batch_wall_s": t_batch,
         "loop_of_singles_wall_s": t_loop,
         "batch_speedup_per_variant": t_loop / t_batch,
+        "batch_ms_per_variant": t_batch / n_var * 1e3,
+        "batch_max_relative_difference": batch_rel_diff,
+        "batch_kernel_load_s": batch_load_s,
         "cold_start_s": cold,
         "cold_start_first_s": cold_first,
         "repeat": a.repeat,
@@ -158,7 +167,8 @@ def main() -> int:
     print(f"scipy solve_ivp DOP853 (rtol=atol=1e-9, numpy rhs): {scipy_per_s:.1f} s wall per simulated s "
           f"-> RK4 is {out['rk4_speedup_vs_scipy']:.0f} x faster")
     print(f"lock-step batch of {n_var} variants (RK4, 1 ms histories): {t_batch:.2f} s against {t_loop:.2f} s for "
-          f"a loop of single runs -> batch_speedup_per_variant {out['batch_speedup_per_variant']:.2f} x (goal >= 3)")
+          f"a loop of single runs -> batch_speedup_per_variant {out['batch_speedup_per_variant']:.2f} x (goal >= 3); "
+          f"largest relative difference to the single runs {batch_rel_diff:.1e}")
     print(f"cold start (driveline simulate --json, cache present): {cold:.2f} s (goal <= 2 s); "
           f"first process of this run {cold_first:.2f} s")
     return 0

@@ -121,17 +121,63 @@ class StudyResult:
 Work = tuple  # (parameters, variant, scenario name, integrator, step_s or None)
 
 
-def _run_variant(args: Work) -> VariantResult:
-    from .batch import simulate
+def _case(args: Work):
+    """The parameter set and scenario of one work item."""
     from .scenario import load_scenario
 
-    params, variant, scenario_name, integrator, step_s = args
+    params, variant, scenario_name, _, _ = args
     p = params.replace(variant.overrides) if variant.overrides else params
-    sc = load_scenario(scenario_name).replace(record_interval_s=1e-3, **variant.scenario)
-    h = simulate(sc, p, integrator=integrator, step_s=step_s)
+    return p, load_scenario(scenario_name).replace(record_interval_s=1e-3, **variant.scenario)
+
+
+def _result(variant: Variant, h) -> VariantResult:
     lh, rh = h.peak("driveshaft_lh"), h.peak("driveshaft_rh")
     return VariantResult(variant, (lh.torque_nm, rh.torque_nm), (lh.time_s, rh.time_s), h.lockup_time_s,
                          h.t.copy(), h.torque("driveshaft_lh").copy(), h.torque("driveshaft_rh").copy())
+
+
+def _run_variant(args: Work) -> VariantResult:
+    from .batch import simulate
+
+    p, sc = _case(args)
+    return _result(args[1], simulate(sc, p, integrator=args[3], step_s=args[4]))
+
+
+def _run_unit(unit: list[Work]) -> list[VariantResult]:
+    """One work item on its own, or several (RK4, one timing) in one lock-step call."""
+    if len(unit) == 1:
+        return [_run_variant(unit[0])]
+    from .vector import simulate_many
+
+    cases = [_case(w) for w in unit]
+    out = []
+    for w, h in zip(unit, simulate_many([c[1] for c in cases], [c[0] for c in cases], step_s=unit[0][4])):
+        if isinstance(h, Exception):
+            raise h  # as the single run would
+        out.append(_result(w[1], h))
+    return out
+
+
+def _units(work: list[Work], jobs: int) -> list[list[int]]:
+    """Work item indices, grouped: RK4 items of one timing in lock-step blocks (at most NV,
+    at least MIN_LOCK_STEP each, one per worker where there are enough), the rest alone."""
+    from .vector import MIN_LOCK_STEP, NV, timing
+
+    groups: dict[tuple, list[int]] = {}
+    units = []
+    for i, w in enumerate(work):
+        if w[3] == "rk4":
+            groups.setdefault((w[4], timing(_case(w)[1])), []).append(i)
+        else:
+            units.append([i])
+    for idx in groups.values():
+        if len(idx) < MIN_LOCK_STEP:
+            units += [[i] for i in idx]
+            continue
+        n_blocks = max(-(-len(idx) // NV), min(jobs, len(idx) // MIN_LOCK_STEP))
+        size = -(-len(idx) // n_blocks)
+        units += [idx[k:k + size] for k in range(0, len(idx), size)]
+    return units
 
 
 def _check_work(work: list[Work]) -> None:
@@ -156,21 +202,25 @@ def _run_all(work: list[Work], jobs: int | None, progress: bool,
 
         bar = tqdm(total=len(work), desc=desc, unit="run", leave=False)
     results: list[VariantResult | None] = [None] * len(work)
+    units = _units(work, jobs)
+    jobs = min(jobs, len(units))
     if jobs == 1:
-        for i, w in enumerate(work):
-            results[i] = _run_variant(w)
+        for unit in units:
+            for i, r in zip(unit, _run_unit([work[i] for i in unit])):
+                results[i] = r
             if bar:
-                bar.update()
+                bar.update(len(unit))
     else:
         # spawn: workers start clean (no forked BLAS/numba threads) and load the numba cache
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context("spawn")) as pool:
-            futures = {pool.submit(_run_variant, w): i for i, w in enumerate(work)}
+            futures = {pool.submit(_run_unit, [work[i] for i in unit]): unit for unit in units}
             from concurrent.futures import as_completed
 
             for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
+                for i, r in zip(futures[fut], fut.result()):
+                    results[i] = r
                 if bar:
-                    bar.update()
+                    bar.update(len(futures[fut]))
     if bar:
         bar.close()
     return [r for r in results if r is not None]

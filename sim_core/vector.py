@@ -36,6 +36,9 @@ from . import kernel as K
 from .layout import N_DOF, N_ELEM
 
 NV = 16  # variants per block: 2 AVX-512 / 4 AVX2 registers of float64 per quantity
+# a block always computes NV lanes, and costs about five single runs (bench/bench_sim.py):
+# with fewer variants than this, callers (studies, sweeps) run them one at a time
+MIN_LOCK_STEP = 6
 
 NXI = K.X_V  # integrated state rows (rolling without slip: the contact states are held)
 # row offsets in a block (each row is NV values)

@@ -1,10 +1,11 @@
 """Evaluating variants: the one place a sweep simulates.
 
 :func:`run_variants` takes a chunk of ready cases (parameter set + scenario each) and
-returns one row of outputs per case. Today it loops over ``sim_core.batch.simulate``
-with the integrator the spec's ``integrator`` field names (rk4, the reference, or fast); a
-batched kernel that runs a whole chunk in one compiled call would plug in here, and nothing
-else in the sweep changes. :func:`evaluate_chunk` is what a Dask worker runs.
+returns one row of outputs per case, with the integrator the spec's ``integrator`` field
+names: rk4 (the reference) runs cases of one timing in lock step, NV per compiled call
+(``sim_core.vector.simulate_many``, the same numbers as single runs), once there are
+``vector.MIN_LOCK_STEP`` of them; fast, and what is left, loop over ``sim_core.batch.simulate``.
+:func:`evaluate_chunk` is what a Dask worker runs.
 """
 from __future__ import annotations
 
@@ -98,19 +99,58 @@ def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str 
 
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator {integrator!r} is not available (have: {', '.join(INTEGRATORS)})")
+    done: dict[int, dict[str, Any]] = {}
+    if integrator == "rk4":
+        done = _run_lock_step(cases, outputs)
     rows = []
     for case in cases:
+        if case.index in done:
+            rows.append(done[case.index])
+            continue
         t0 = time.perf_counter()
         try:
             h = simulate(case.scenario, case.params, integrator=integrator)
-            row: dict[str, Any] = collect_outputs(h, outputs)
-            row["error"] = None
         except (SimulationDiverged, ParameterError, ValueError) as exc:
-            row = {o: math.nan for o in outputs}
-            row["error"] = f"{type(exc).__name__}: {exc}"
-        row["variant"] = case.index
-        row["wall_s"] = time.perf_counter() - t0
-        rows.append(row)
+            h = exc
+        rows.append(_row(case, h, outputs, time.perf_counter() - t0))
+    return rows
+
+
+def _row(case: Case, h, outputs: Sequence[str], wall_s: float) -> dict[str, Any]:
+    """A case's row: its outputs, or NaN outputs and the reason when ``h`` is an exception."""
+    if isinstance(h, Exception):
+        row = {o: math.nan for o in outputs}
+        row["error"] = f"{type(h).__name__}: {h}"
+    else:
+        row = collect_outputs(h, outputs)
+        row["error"] = None
+    row["variant"] = case.index
+    row["wall_s"] = wall_s
+    return row
+
+
+def _run_lock_step(cases: Sequence[Case], outputs: Sequence[str]) -> dict[int, dict[str, Any]]:
+    """Rows of the cases that ran in lock step (groups of one timing, MIN_LOCK_STEP or more);
+    wall_s is the group's time shared out. A group with a case the batch refuses (an
+    invalid scenario, say) is left to the single runs, which name the case."""
+    from ..params import ParameterError
+    from ..vector import MIN_LOCK_STEP, simulate_many, timing
+
+    groups: dict[tuple, list[Case]] = {}
+    for case in cases:
+        groups.setdefault(timing(case.scenario), []).append(case)
+    rows: dict[int, dict[str, Any]] = {}
+    for group in groups.values():
+        if len(group) < MIN_LOCK_STEP:
+            continue
+        t0 = time.perf_counter()
+        try:
+            results = simulate_many([c.scenario for c in group], [c.params for c in group])
+        except (ParameterError, ValueError):
+            continue
+        per = (time.perf_counter() - t0) / len(group)
+        for case, h in zip(group, results):
+            rows[case.index] = _row(case, h, outputs, per)
     return rows
 
 
@@ -171,11 +211,17 @@ def evaluate_chunk(chunk: Chunk) -> list[dict[str, Any]]:
     return rows
 
 
-def warm_up() -> str:
-    """Load the compiled kernel on a worker before timing starts; returns sim_core's version."""
+def warm_up(integrator: str = "rk4") -> str:
+    """Load the compiled kernels on a worker before timing starts (rk4: the lock-step one
+    too); returns sim_core's version."""
     import sim_core
     from ..batch import simulate
+    from ..params import load_params
     from ..scenario import load_scenario
 
     simulate(load_scenario("snap_start").replace(duration_s=0.001))
+    if integrator == "rk4":
+        from ..vector import simulate_many
+
+        simulate_many([load_scenario("snap_start").replace(duration_s=0.01, record_interval_s=1e-3)], [load_params()])
     return sim_core.__version__

@@ -104,7 +104,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
         with dask_client(scheduler, workers, connect_timeout_s) as client:
             versions = _preflight(client, spec)
             n_workers = max(1, len(versions))
-            cs = chunk_size or max(1, min(CHUNK_CAP.get(spec.model, 8), math.ceil(len(todo) / (4 * n_workers))))
+            cs = chunk_size or auto_chunk_size(spec, len(todo), n_workers)
             chunks = [Chunk(job, tuple((i, design.values[i]) for i in todo[k:k + cs]))
                       for k in range(0, len(todo), cs)]
             t_run = time.perf_counter()
@@ -114,6 +114,19 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
             store.finish()
         return SweepOutcome(spec, out_dir, design.size, len(done), ran, tuple(failed),
                             time.perf_counter() - t_start, run_wall, n_workers, scheduler or "local", cs, versions)
+
+
+def auto_chunk_size(spec: SweepSpec, n_todo: int, n_workers: int) -> int:
+    """Variants per task: about four tasks per worker (a dead worker costs little, the
+    load balances), at most CHUNK_CAP. An RK4 driveline sweep takes whole lock-step blocks
+    (sim_core.vector.NV variants in one compiled call) once there are enough variants
+    to give every worker one."""
+    cs = max(1, min(CHUNK_CAP.get(spec.model, 8), math.ceil(n_todo / (4 * n_workers))))
+    if spec.model == "driveline" and spec.integrator == "rk4":
+        from ..vector import NV
+
+        cs = NV if n_todo >= NV * n_workers else max(1, math.ceil(n_todo / n_workers))
+    return cs
 
 
 def _job(spec: SweepSpec, extra_overrides: dict | None) -> Job:
@@ -188,7 +201,7 @@ def _submit_and_store(client, store: SweepStore, chunks: list[Chunk], spec: Swee
 def _preflight(client, spec: SweepSpec) -> dict[str, str]:
     """Every worker can import sim_core (and has its compiled kernel loaded)."""
     try:
-        versions = client.run(warm_up if spec.model == "driveline" else _version)
+        versions = client.run(warm_up, spec.integrator) if spec.model == "driveline" else client.run(_version)
     except Exception as exc:  # noqa: BLE001 - whatever a remote worker raises, in one line
         raise SweepError(f"a worker cannot run the sweep ({type(exc).__name__}: {exc}); install ros-driveline "
                          f"in every worker's environment") from None
