@@ -399,7 +399,7 @@ def _stage_b(W, a, sixth, t, kind):
 def _record_b(W, REC, row, t, PV, xs, k1, et, aux):
     """kernel._record of each variant's row, from the block's rows (gathered per variant,
     so the record is the scalar kernel's own function)."""
-    for v in range(NV):
+    for v in range(REC.shape[0]):  # the real lanes (the padding is not recorded)
         for i in range(K.N_X):
             xs[i] = W[_at(R_X + i, v)]
         for i in range(NXI):
@@ -416,9 +416,9 @@ def advance_b(W, PV, n_steps, step0, h, REC, rec_every):
     """``n_steps`` RK4 steps for every variant of the block W (PV[v]: variant v's packed
     parameters, the same numbers as the block's parameter rows); the contract of
     :func:`kernel.advance` per variant, REC[v, row, channel]. The row count is in the
-    Z_NREC row. A variant whose state stops being finite has its step kept in its R_DIV
-    row and its state set to 0 (finite, so it no longer trips the check; its results are
-    not used)."""
+    Z_NREC row. A variant whose state stops being finite has that first step kept in its
+    R_DIV row and its state set to 0 (finite, so it no longer trips the check; its results
+    are not used). Returns the steps taken: fewer only when every lane has diverged."""
     _wide_vectors()
     xs = np.empty(K.N_X)
     k1 = np.empty(K.N_X)
@@ -439,15 +439,20 @@ def advance_b(W, PV, n_steps, step0, h, REC, rec_every):
         _stage_b(W, half, sixth, t, MID)  # k2
         _stage_b(W, half, sixth, t, MID)  # k3
         if _stage_b(W, h, sixth, t, LAST) > 0:  # k4, the new state; rare: a variant stopped being finite
+            n_div = 0
             for v in range(NV):
                 finite = True
                 for i in range(NXI):
                     finite = finite and np.isfinite(W[_at(R_X + i, v)])
                 if not finite:
-                    W[_at(R_DIV, v)] = step
-                    W[_at(R_Z + K.Z_DIVERGED, v)] = 1.0
-                    for i in range(K.N_X):
+                    if W[_at(R_DIV, v)] < 0.0:  # the first time is the one the single run reports
+                        W[_at(R_DIV, v)] = step
+                        W[_at(R_Z + K.Z_DIVERGED, v)] = 1.0
+                    for i in range(K.N_X):  # a finite state, so the lane no longer trips the check
                         W[_at(R_X + i, v)] = 0.0
+                n_div += 1 if W[_at(R_DIV, v)] >= 0.0 else 0
+            if n_div == NV:  # nothing left to compute
+                return s + 1
     return n_steps
 
 
@@ -467,7 +472,9 @@ def timing(scenario) -> tuple[float, float, float]:
 def simulate_many(scenarios, params_list, *, step_s: float | None = None):
     """Run each (scenario, parameter set) pair to its end and return one History each (or a
     SimulationDiverged instance for a variant that diverged), the same numbers as
-    :func:`sim_core.batch.simulate` of each pair with RK4 at ``step_s`` (None: 10 us).
+    :func:`sim_core.batch.simulate` of each pair with RK4 at ``step_s`` (None: 10 us; a
+    parameter set None: the reference vehicle). All the histories are held at once: their
+    sum is held to batch.HISTORY_LIMIT_BYTES.
 
     The variants run in lock step, NV per compiled block; a last, partial block is padded
     with copies of its last variant (computed and dropped). The scenarios must share
@@ -475,7 +482,7 @@ def simulate_many(scenarios, params_list, *, step_s: float | None = None):
     gear, throttle, initial speed) and the parameter sets may differ. A parameter set with
     tyre-road slip, a damper table of more than MAX_DMP_POINTS points or a full-load curve of
     more than MAX_FL_POINTS runs on its own."""
-    from .batch import check_run, simulate, simulator_for
+    from .batch import HISTORY_LIMIT_BYTES, check_run, history_bytes, simulate, simulator_for
     from .history import History
     from .simulator import SimulationDiverged, check_step_s, divergence_hint
 
@@ -488,16 +495,23 @@ def simulate_many(scenarios, params_list, *, step_s: float | None = None):
     step_s = check_step_s(step_s, "rk4")
     for sc in scenarios:
         check_run(sc, step_s)
+    need = sum(history_bytes(sc, step_s) for sc in scenarios)
+    if need > HISTORY_LIMIT_BYTES:
+        from .params import ParameterError
+
+        raise ParameterError(f"simulate_many: the {len(scenarios)} histories need {need / 1024**3:.3g} GiB together, "
+                             f"more than the {HISTORY_LIMIT_BYTES / 1024**3:g} GiB limit: fewer variants per call, or "
+                             f"a coarser record_interval_s")
     sims = [simulator_for(sc, p, step_s=step_s) for sc, p in zip(scenarios, params_list)]
     out: list = [None] * len(sims)
     lock_step = []
-    for i, (sim, sc, p) in enumerate(zip(sims, scenarios, params_list)):
+    for i, (sim, sc) in enumerate(zip(sims, scenarios)):
         n_dmp, n_fl = int(sim._p[K.SC_N_DMP]), int(sim._p[K.SC_N_FL])
-        if p.tyre_road is None and n_dmp <= MAX_DMP_POINTS and n_fl <= MAX_FL_POINTS:
+        if sim.params.tyre_road is None and n_dmp <= MAX_DMP_POINTS and n_fl <= MAX_FL_POINTS:
             lock_step.append(i)
         else:
             try:
-                out[i] = simulate(sc, p, step_s=step_s)
+                out[i] = simulate(sc, sim.params, step_s=step_s)
             except SimulationDiverged as exc:
                 out[i] = exc
     for b0 in range(0, len(lock_step), NV):
@@ -551,11 +565,11 @@ def _run_block(sims, s0, step_s, History, diverged):
     def run_to(t_s: float, pedal_of) -> None:
         nonlocal step
         n_steps = int(math.floor(t_s / step_s + 1e-9)) - step
-        if n_steps <= 0:
+        if n_steps <= 0 or np.all(rows[R_DIV] >= 0):  # nothing to run, or every lane has diverged
             return
         for v, c in enumerate(cols):
             rows[R_TARGET, v] = _clamp_target_n(sims[c]._p, pedal_of(sims[c]))
-        rec = np.empty((NV, n_steps // rec_every + 2, K.N_CH))
+        rec = np.empty((n, n_steps // rec_every + 2, K.N_CH))
         rows[R_Z + K.Z_NREC] = 0.0
         advance_b(W, PV, n_steps, step, step_s, rec, rec_every)
         chunks.append(rec[:, :int(rows[R_Z + K.Z_NREC, 0])])
@@ -563,7 +577,6 @@ def _run_block(sims, s0, step_s, History, diverged):
 
     run_to(s0.pedal_release_s, lambda s: s._u[K.U_PEDAL])
     run_to(s0.duration_s, lambda s: 0.0)  # the foot slips off the pedal
-    data = np.concatenate(chunks, axis=1) if chunks else np.empty((NV, 0, K.N_CH))
     out = []
     for v, sim in enumerate(sims):
         if rows[R_DIV, v] >= 0:  # the single run stops at the end of the step that diverged
@@ -571,7 +584,9 @@ def _run_block(sims, s0, step_s, History, diverged):
             continue
         stuck = rows[R_Z + K.Z_STUCK, v] > 0.5
         peaks = rows[R_PK:R_PK + 4 * K.N_PEAK_ROWS, v].reshape(4, K.N_PEAK_ROWS).T.copy()
-        out.append(History(data=data[v], peaks=peaks,
+        # each its own array, so one History kept does not keep the whole block's alive
+        data = np.concatenate([c[v] for c in chunks]) if chunks else np.empty((0, K.N_CH))
+        out.append(History(data=data, peaks=peaks,
                            lockup_time_s=float(rows[R_Z + K.Z_LOCK_T, v]) if stuck else None,
                            breakaways=int(rows[R_Z + K.Z_BREAKAWAY, v]), step_s=step_s, params=sim.params,
                            gear=sim.initial.gear, integrator="rk4"))

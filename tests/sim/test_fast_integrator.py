@@ -234,6 +234,9 @@ def test_lock_step_batch_equals_single_runs(params):
              (base.replace(throttle=0.4, engine_speed_rpm=1800.0), params.replace({"damper.stop_stiffness_nm_per_rad": 9e4})),
              # stiff enough that RK4 at 10 us blows up: frozen in the block, reported like the single run
              (base, params.replace({"gearbox.mesh_stiffness_nm_per_rad": 5e8})),
+             # diverges, and on a grade would diverge again from the lane's reset state: the first time counts
+             (base, params.replace({"left.spline_stiffness_nm_per_rad": 2e10, "vehicle.grade_deg": 10.0})),
+             (base, None),  # the reference vehicle, as simulate() takes it
              (base, on_road(params)),
              (base, params.replace({"engine.full_load_speed_rpm": list(np.linspace(0, 6500, MAX_FL_POINTS + 2)),
                                     "engine.full_load_torque_nm": [0.0] + [200.0] * (MAX_FL_POINTS + 1)}))]
@@ -251,7 +254,8 @@ def test_lock_step_batch_equals_single_runs(params):
         np.testing.assert_allclose(hb.data, h1.data, rtol=1e-9, atol=1e-12, err_msg=f"case {i}")
         np.testing.assert_allclose(hb.peaks, h1.peaks, rtol=1e-9, atol=1e-12, err_msg=f"case {i}")
         assert hb.lockup_time_s == h1.lockup_time_s and hb.breakaways == h1.breakaways, f"case {i}"
-    assert sum(isinstance(h, SimulationDiverged) for h in many) == 1
+    assert sum(isinstance(h, SimulationDiverged) for h in many) == 2
+    assert many[0].data.base is None  # each history its own array, not a view of the block's
     with pytest.raises(ValueError, match="differ in duration"):
         simulate_many([base, base.replace(duration_s=0.2)], [params, params])
 
