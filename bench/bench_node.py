@@ -22,6 +22,11 @@ Figures (window unless named otherwise):
 - jitter_p50/p99/max_ms: |interval between consecutive received output stamps - 1 ms|
   (each output is stamped with its tick's clock time, to one 10 us step);
   baseline_jitter_p99/max_ms: the bare loop during the window;
+- baseline_overruns: the node's overrun definition (a tick's compute > 1 ms) applied to a
+  second baseline process of the same run that does only pure Python computation of
+  --baseline-busy-us per 1 ms iteration, scheduled like the node's pacing thread
+  (SCHED_FIFO); baseline_busy_p99/max_ms its busy-section times. Overruns it has too are
+  the machine's (hypervisor, interrupts), not the node's;
 - drift_ms: simulated time against the middleware reception clock, end minus start of the
   window (minimum of reception - stamp over the first and the last second); drift_node_ms:
   the node's own figure;
@@ -95,6 +100,59 @@ def bare_loop(seconds: float) -> dict:
         if behind > PERIOD_S:  # as the node's pacing: a late loop does not burst
             nxt += PERIOD_S * int(behind / PERIOD_S)
     return {"p50_ms": pct(j, 50) * 1e3, "p99_ms": pct(j, 99) * 1e3, "max_ms": max(j) * 1e3 if j else math.nan}
+
+
+def _busy(n: int) -> float:
+    """Pure Python arithmetic, no allocation, no system call: n iterations."""
+    x = 0.0
+    for i in range(n):
+        x += i * 0.5
+    return x
+
+
+def busy_loop(seconds: float, busy_us: float, prio: int) -> dict:
+    """The node's overrun definition applied to a loop that does nothing but compute:
+    at every 1 ms deadline, a fixed amount of pure Python work calibrated to take
+    ``busy_us`` (about the node's median tick compute time); an iteration whose busy
+    section took longer than the period is an "overrun". It runs with the scheduling of
+    the node's pacing thread (SCHED_FIFO ``prio`` where permitted), so what stretches its
+    busy sections - the hypervisor taking the vCPU, interrupts charged to the running
+    thread, the host - is what this machine does to any real-time thread, not the node."""
+    sched = "normal scheduling"
+    if prio > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            sched = f"SCHED_FIFO {prio}"
+        except (OSError, AttributeError):
+            pass
+    n = 1000
+    for _ in range(30):  # calibrate: the median of a few runs, scaled to busy_us
+        ts = []
+        for _ in range(15):
+            t = time.perf_counter()
+            _busy(n)
+            ts.append(time.perf_counter() - t)
+        med = sorted(ts)[len(ts) // 2]
+        n = max(100, int(n * (busy_us * 1e-6) / med))
+        if abs(med - busy_us * 1e-6) < 0.05 * busy_us * 1e-6:
+            break
+    nxt, busy = time.monotonic() + PERIOD_S, []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        d = nxt - time.monotonic()
+        if d > 0:
+            time.sleep(d)
+        t = time.perf_counter()
+        _busy(n)
+        busy.append(time.perf_counter() - t)
+        nxt += PERIOD_S
+        behind = time.monotonic() - nxt
+        if behind > PERIOD_S:
+            nxt += PERIOD_S * int(behind / PERIOD_S)
+    over = sum(1 for b in busy if b > PERIOD_S)
+    return {"busy_median_us": pct(busy, 50) * 1e6, "busy_p99_ms": pct(busy, 99) * 1e3,
+            "busy_max_ms": max(busy) * 1e3 if busy else math.nan, "overruns": over,
+            "iterations": len(busy), "sched": sched}
 
 
 def flood(rate_hz: float, seconds: float) -> dict:
@@ -420,6 +478,9 @@ def measure(a, node, client: Client, env: dict, idle: dict, domain: int) -> dict
         print(f"bench_node: measuring for {a.duration:g} s (ROS_DOMAIN_ID={domain}"
               f"{', inputs flooded at %g Hz' % a.input_rate if a.input_rate else ''}) ...", file=sys.stderr, flush=True)
     base_p = _helper(["--bare-loop", str(a.duration)], env)
+    prio = 50 if a.rt_priority is None else a.rt_priority  # the node's realtime_priority default
+    busy_p = _helper(["--busy-loop", str(a.duration), "--busy-us", str(a.baseline_busy_us),
+                      "--busy-prio", str(prio)], env) if a.baseline_busy_us > 0 else None
     flood_p = _helper(["--flood", str(a.input_rate), "--flood-seconds", str(a.duration)], env) if a.input_rate else None
     i0 = dict(client.diag.get("inputs", {}))
     c0, w0, r0 = cpu_seconds(node.pid), time.monotonic(), rss_mb(node.pid)
@@ -428,6 +489,7 @@ def measure(a, node, client: Client, env: dict, idle: dict, domain: int) -> dict
     client.record = False
     c1, w1, r1 = cpu_seconds(node.pid), time.monotonic(), rss_mb(node.pid)
     base = _helper_result(base_p, 30)
+    busy = _helper_result(busy_p, 30) if busy_p else {}
     fl = _helper_result(flood_p, 30) if flood_p else {}
     client.run(1.2, node)  # the node's diagnostics of the end of the window
     i1 = dict(client.diag.get("inputs", {}))
@@ -462,6 +524,12 @@ def measure(a, node, client: Client, env: dict, idle: dict, domain: int) -> dict
         "baseline_jitter_p99_ms": base.get("p99_ms", math.nan),
         "baseline_jitter_max_ms": base.get("max_ms", math.nan),
         "baseline_idle_jitter_p99_ms": idle["p99_ms"],
+        # the node's overrun definition on a loop of pure computation (busy_loop)
+        "baseline_overruns": busy.get("overruns", None),
+        "baseline_busy_median_us": busy.get("busy_median_us", math.nan),
+        "baseline_busy_p99_ms": busy.get("busy_p99_ms", math.nan),
+        "baseline_busy_max_ms": busy.get("busy_max_ms", math.nan),
+        "baseline_busy_sched": busy.get("sched", None),
         "drift_ms": (min(last) - min(first)) * 1e3 if first and last else math.nan,
         "drift_node_ms": _num(d1, "drift_ms"),
         "cpu_percent": 100.0 * (c1 - c0) / span,
@@ -535,12 +603,21 @@ def main(argv=None) -> int:
                          "permitted; 0 = normal scheduling)")
     ap.add_argument("--chrt", type=int, default=0, metavar="N",
                     help="start the whole node process under `chrt -f N` (every thread SCHED_FIFO; default off)")
+    ap.add_argument("--baseline-busy-us", type=float, default=150.0, metavar="US",
+                    help="busy work per 1 ms iteration of the busy-loop baseline, us (about the node's "
+                         "median tick compute; default 150; 0 = no busy-loop baseline)")
     ap.add_argument("--bare-loop", type=float, help=argparse.SUPPRESS)  # helper process modes
+    ap.add_argument("--busy-loop", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--busy-us", type=float, default=150.0, help=argparse.SUPPRESS)
+    ap.add_argument("--busy-prio", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--flood", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--flood-seconds", type=float, default=10.0, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.bare_loop is not None:
         print(json.dumps(bare_loop(a.bare_loop)))
+        return 0
+    if a.busy_loop is not None:
+        print(json.dumps(busy_loop(a.busy_loop, a.busy_us, a.busy_prio)))
         return 0
     if a.flood is not None:
         print(json.dumps(flood(a.flood, a.flood_seconds)))

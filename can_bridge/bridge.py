@@ -26,8 +26,12 @@ the bus down and reconnect in a background thread with exponential back-off.
 """
 from __future__ import annotations
 
+import errno
 import logging
 import math
+import random
+import socket
+import struct
 import threading
 import time
 from typing import TYPE_CHECKING, Any, Callable
@@ -103,6 +107,78 @@ def static_wheel_load_n(params: "VehicleModel") -> float:
     return 0.5 * v.mass_kg * G_M_S2 * math.cos(math.radians(v.grade_deg))
 
 
+class _RemoteTx:
+    """Frames to a python-can-remote server written straight onto its WebSocket: one
+    non-blocking write per batch (all frames due in a tick) instead of, per frame, a
+    ``can.Message``, the library's byte-by-byte masking loop and a blocking ``sendall``.
+
+    The bytes are the library's own binary protocol (``can.binary+json.v1``: type 1,
+    ``>dIBB`` timestamp, id, DLC, flags, data), framed and masked as a WebSocket client
+    must. Non-blocking: when the server does not keep up, the socket buffer fills and
+    the frames are dropped (counted, like a full CAN transmit buffer), never waited for;
+    the rest of a partial write goes out first at the next batch. ``for_bus`` returns
+    None when the bus is not such a connection (then python-can sends frame by frame)."""
+
+    _HDR = struct.Struct(">dIBB")
+
+    def __init__(self, ws) -> None:
+        self.ws = ws
+        self.sock = ws.socket
+        self.pending = b""
+        self._rand = random.Random()
+
+    @classmethod
+    def for_bus(cls, bus) -> "_RemoteTx | None":
+        proto = getattr(bus, "remote_protocol", None)
+        ws = getattr(proto, "_ws", None)
+        if (ws is None or not getattr(proto, "_use_binary", False) or not getattr(ws, "mask", False)
+                or not hasattr(ws, "_send_lock") or getattr(ws, "socket", None) is None):
+            return None
+        return cls(ws)
+
+    def frame(self, arbitration_id: int, extended: bool, data: bytes) -> bytes:
+        payload = b"\x01" + self._HDR.pack(0.0, arbitration_id, len(data), 1 if extended else 0) + data
+        n = len(payload)  # <= 1 + 14 + 8: one-byte WebSocket length
+        key = self._rand.getrandbits(32)
+        k = key.to_bytes(4, "big") * ((n + 3) // 4)
+        masked = (int.from_bytes(payload, "big") ^ int.from_bytes(k[:n], "big")).to_bytes(n, "big")
+        return bytes((0x82, 0x80 | n)) + key.to_bytes(4, "big") + masked
+
+    def write(self, frames: list[bytes]) -> int:
+        """Write what fits without blocking; the number of ``frames`` that went (or are
+        partly written and complete at the next write); raises OSError if the link is gone."""
+        with self.ws._send_lock:
+            if self.ws.closed:
+                raise ConnectionError("websocket closed")
+            if self.pending:
+                self.pending = self.pending[self._send(self.pending):]
+                if self.pending:
+                    return 0
+            buf = b"".join(frames)
+            sent = self._send(buf)
+            if sent == len(buf):
+                return len(frames)
+            # frames wholly or partly written count as sent (the rest follows), later ones dropped
+            done, pos = 0, 0
+            for f in frames:
+                if pos >= sent:
+                    break
+                pos += len(f)
+                done += 1
+            self.pending = buf[sent:pos]
+            return done
+
+    def _send(self, buf: bytes) -> int:
+        try:
+            return self.sock.send(buf, socket.MSG_DONTWAIT)
+        except (BlockingIOError, InterruptedError):
+            return 0
+        except OSError as exc:
+            if exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ENOBUFS):
+                return 0
+            raise
+
+
 class _Link:
     """One python-can bus with reconnect-in-background and exponential back-off."""
 
@@ -124,6 +200,7 @@ class _Link:
         self._factory = bus_factory or self._open
         self._was_up = False
         self._tx_fail_streak = 0
+        self._fast: _RemoteTx | None = None  # set for python-can-remote connections
 
     def _open(self) -> can.BusABC:
         kw: dict[str, Any] = {}
@@ -144,6 +221,7 @@ class _Link:
 
     def _install(self, bus: can.BusABC) -> None:
         self.bus = bus
+        self._fast = _RemoteTx.for_bus(bus) if self.interface == "remote" else None
         self.state = "up"
         self.connects += 1
         if self._was_up:
@@ -155,6 +233,7 @@ class _Link:
     def _fail(self, exc: BaseException, during: str) -> None:
         self.bus_errors += 1
         self.last_error = f"{during}: {type(exc).__name__}: {exc}"
+        self._fast = None
         if self.bus is not None:
             bus, self.bus = self.bus, None
             try:
@@ -230,6 +309,35 @@ class _Link:
         except Exception as exc:  # connection gone (remote), socket closed, ...
             self._fail(exc, during="send")
             return False
+
+    def send_batch(self, frames: list[tuple[int, bool, bytes]]) -> int:
+        """Send (id, extended, data) frames; the number that went. Through ``_RemoteTx``
+        for python-can-remote (one non-blocking write), else one ``send`` per frame."""
+        if self.bus is None:
+            return 0
+        fast = self._fast
+        if fast is None:
+            n = 0
+            for arb, ext, data in frames:
+                if self.send(can.Message(arbitration_id=arb, is_extended_id=ext, data=data, is_fd=False)):
+                    n += 1
+                elif self.bus is None:
+                    break
+            return n
+        try:
+            n = fast.write([fast.frame(arb, ext, data) for arb, ext, data in frames])
+        except Exception as exc:  # connection gone
+            self._fail(exc, during="send")
+            return 0
+        if n < len(frames):  # the server does not keep up: a full transmit buffer
+            self._tx_fail_streak += 1
+            self.last_error = "send: transmit buffer full (frames dropped)"
+            if self._tx_fail_streak >= 20 * TX_FAILS_BEFORE_RECONNECT:  # ~1 s of batches at 1 kHz
+                self._tx_fail_streak = 0
+                self._fail(can.CanOperationError("transmit buffer full for too long"), during="send")
+        else:
+            self._tx_fail_streak = 0
+        return n
 
     def controller_state(self) -> str | None:
         try:
@@ -423,6 +531,7 @@ class CanBridge:
         if self._link.bus is None:
             return
         values: dict[str, float] | None = None
+        batch = []
         for f in self._tx:
             cycle = f.cycle_time_s or 0.1
             due = self._next_due.get(f.name)
@@ -434,19 +543,16 @@ class CanBridge:
                 values = output_signals(out, self._fz, self.input_stale(), self.diverged)
             data, clamped = f.encode(values)
             self.tx_clamped += clamped
-            msg = can.Message(arbitration_id=f.frame_id, is_extended_id=f.message.is_extended_frame,
-                              data=data, is_fd=False)
-            if self._link.send(msg):
-                self.tx_frames += 1
-            else:
-                self.tx_dropped += 1
-                if self._link.bus is None:
-                    return
+            batch.append((f.frame_id, f.message.is_extended_frame, data))
             nxt = due + cycle
             if nxt <= now_s:
                 self.tx_late += 1
                 nxt = now_s + cycle
             self._next_due[f.name] = nxt
+        if batch:
+            sent = self._link.send_batch(batch)  # all frames due now in one write where possible
+            self.tx_frames += sent
+            self.tx_dropped += len(batch) - sent
 
     # -- health --------------------------------------------------------------------------
     def status(self) -> dict:

@@ -18,16 +18,79 @@ from importlib import resources
 from pathlib import Path
 
 import cantools
-from crccheck.crc import Crc8SaeJ1850
 
 DEFAULT_DBC = str(resources.files("can_bridge") / "driveline.dbc")
 RIG_NODE = "RIG"  # sends driver inputs
 SIM_NODE = "SIM"  # sends simulator outputs
 
 
+def _crc8_table(poly: int) -> bytes:
+    t = bytearray(256)
+    for i in range(256):
+        c = i
+        for _ in range(8):
+            c = ((c << 1) ^ poly) & 0xFF if c & 0x80 else (c << 1) & 0xFF
+        t[i] = c
+    return bytes(t)
+
+
+_CRC8_1D = _crc8_table(0x1D)
+
+
 def crc8_sae_j1850(data: bytes) -> int:
-    """CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF, not reflected (check 0x4B)."""
-    return Crc8SaeJ1850.calc(data)
+    """CRC-8/SAE-J1850: poly 0x1D, init 0xFF, xorout 0xFF, not reflected (check 0x4B).
+
+    Table-driven (the same result as ``crccheck``'s ``Crc8SaeJ1850``, which the tests
+    compare it with; 5 x quicker per frame)."""
+    c = 0xFF
+    t = _CRC8_1D
+    for b in data:
+        c = t[c ^ b]
+    return c ^ 0xFF
+
+
+class _Codec:
+    """A frame's signals as precomputed bit fields: encode and decode without cantools'
+    per-call checks (it costs ~25 us per frame, and the bridge sends ~1550 frames/s).
+
+    Built only for frames whose signals are all Intel-order integer signals without
+    multiplexing (every frame of driveline.dbc); the raw value of each signal comes from
+    the signal's own cantools conversion, so values and rounding are cantools' (the tests
+    compare the bytes and the decoded values with cantools' for random values)."""
+
+    def __init__(self, message: "cantools.database.Message", skip: tuple[str | None, ...]) -> None:
+        self.length = message.length
+        self.fields = []  # (name, start, mask, signed bit or 0, conversion, lo, hi, scale)
+        self.tx_fields = []  # the fields encode() fills (not the CRC and counter)
+        self.by_name = {}
+        for sig in message.signals:
+            if sig.byte_order != "little_endian" or sig.is_float or sig.multiplexer_ids or sig.is_multiplexer:
+                raise ValueError(f"{message.name}.{sig.name}: no fast codec")
+            mask = (1 << sig.length) - 1
+            lo = sig.minimum if sig.minimum is not None else -math.inf
+            hi = sig.maximum if sig.maximum is not None else math.inf
+            for v in (lo, hi):  # the clamped range must be representable, as cantools' strict check
+                if math.isfinite(v):
+                    raw = sig.conversion.numeric_scaled_to_raw(v)
+                    rlo, rhi = (-(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1) if sig.is_signed else (0, mask)
+                    if not rlo <= raw <= rhi:
+                        raise ValueError(f"{message.name}.{sig.name}: range not representable")
+            f = (sig.name, sig.start, mask, (1 << (sig.length - 1)) if sig.is_signed else 0, sig.conversion,
+                 lo, hi, abs(sig.scale))
+            self.fields.append(f)
+            self.by_name[sig.name] = f
+            if sig.name not in skip:
+                self.tx_fields.append(f)
+
+    def decode(self, data: bytes) -> dict[str, float]:
+        x = int.from_bytes(data, "little")
+        out = {}
+        for name, start, mask, sbit, conv, _lo, _hi, _sc in self.fields:
+            raw = (x >> start) & mask
+            if sbit and raw & sbit:
+                raw -= mask + 1
+            out[name] = conv.raw_to_scaled(raw, False)
+        return out
 
 
 class FrameError(ValueError):
@@ -51,6 +114,7 @@ class E2EFrame:
     max_delta: int
     data_id: bytes
     tx_counter: int = 0
+    codec: "_Codec | None" = None  # precomputed bit fields (None: cantools does it)
 
     @property
     def name(self) -> str:
@@ -74,6 +138,30 @@ class E2EFrame:
     def encode(self, values: dict[str, float]) -> tuple[bytes, int]:
         """Encode physical values (clamped into the DBC ranges; returns the number of
         values that had to be clamped), insert the next counter value and the CRC."""
+        c = self.codec
+        if c is None:
+            return self.encode_cantools(values)
+        x = 0
+        clamped = 0
+        for name, start, mask, _sbit, conv, lo, hi, _sc in c.tx_fields:
+            v = float(values.get(name, 0.0))
+            if not math.isfinite(v):
+                v, clamped = 0.0, clamped + 1
+            if v < lo or v > hi:
+                v, clamped = min(max(v, lo), hi), clamped + 1
+            x |= (conv.numeric_scaled_to_raw(v) & mask) << start
+        if self.counter_signal:
+            _n, start, mask, *_ = c.by_name[self.counter_signal]
+            x |= (self.tx_counter & mask) << start
+            self.tx_counter = (self.tx_counter + 1) % self.counter_modulus
+        if self.crc_signal:
+            data = bytearray(x.to_bytes(c.length, "little"))  # the CRC byte is 0 here
+            data[self.crc_byte] = self.crc(data)
+            return bytes(data), clamped
+        return x.to_bytes(c.length, "little"), clamped
+
+    def encode_cantools(self, values: dict[str, float]) -> tuple[bytes, int]:
+        """``encode`` by cantools (frames without a fast codec; the reference in the tests)."""
         sig_values: dict[str, float] = {}
         clamped = 0
         for sig in self.message.signals:
@@ -104,6 +192,15 @@ class E2EFrame:
             raise FrameError("length", f"{self.name}: {len(data)} bytes, DBC says {self.message.length}")
         if self.crc_signal and data[self.crc_byte] != self.crc(data):
             raise FrameError("crc", f"{self.name}: CRC 0x{data[self.crc_byte]:02X}, expected 0x{self.crc(data):02X}")
+        if self.codec is not None:
+            values = self.codec.decode(data)
+            for name, _st, _m, _sb, _cv, lo, hi, scale in self.codec.fields:
+                v = values[name]
+                tol = 0.5 * scale  # half a resolution step of slack for the scaling rounding
+                if v < lo - tol or v > hi + tol:
+                    sig = self.message.get_signal_by_name(name)
+                    raise FrameError("range", f"{self.name}.{name} = {v:g} outside [{sig.minimum}, {sig.maximum}]")
+            return values
         values = self.message.decode(data, decode_choices=False, scaling=True, allow_truncated=False)
         for sig in self.message.signals:
             v = values[sig.name]
@@ -147,6 +244,10 @@ class Database:
             max_delta = int(attr.value) if attr is not None else default_delta
             data_id = bytes([m.frame_id & 0xFF, (m.frame_id >> 8) & 0xFF])
             f = E2EFrame(m, crc, ctr, crc_byte, modulus, max_delta, data_id)
+            try:
+                f.codec = _Codec(m, (crc, ctr))
+            except ValueError:  # big-endian, float or multiplexed signals: cantools encodes
+                f.codec = None
             self.frames[(m.frame_id, bool(m.is_extended_frame))] = f
             self.by_name[m.name] = f
         attrs = self.db.dbc.attributes if self.db.dbc else {}

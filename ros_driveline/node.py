@@ -46,6 +46,8 @@ from . import diagnostics as D
 from .inputs import InputChannel, InputQueue, Throttle
 from .pacing import TickStats
 from .startup import params_file_error, unknown_parameters
+from .ticktrace import from_env as _trace_from_env
+from .gcctl import GcControl
 from .wire import WrenchStampedWire, float64_data
 
 PACING_MODES = ("realtime", "lockstep")
@@ -54,6 +56,7 @@ FRAME_LEFT, FRAME_RIGHT = "wheel_front_left", "wheel_front_right"
 DIAG_PERIOD_S = 1.0
 DISCOVERY_S = 3.0  # look for a duplicate until this long after creation (usually seen in < 1 s; 1.5 s once missed it)
 WARN_PERIOD_S = 1.0
+SWITCH_INTERVAL_S = 0.02  # sys.setswitchinterval: see main()
 
 DIAG_TOPIC = "/diagnostics"  # absolute: the aggregator and rqt_robot_monitor read /diagnostics
 # Input QoS: best effort matches both reliable and best-effort publishers. The tick takes
@@ -180,6 +183,9 @@ class DrivelineNode(Node):
         self._declare_parameters()
         self.period_s = 1.0 / self.p["publish_rate_hz"]
         self.stats = TickStats(self.period_s)
+        self._trace = _trace_from_env(self.period_s)  # DRIVELINE_TICK_TRACE=FILE (ticktrace.py)
+        self.gcctl = GcControl()
+        self.helper_sched: dict[str, str] = {}  # thread -> scheduling applied (see _helper_threads_rt)
         self.inputs = {"clutch_pedal": InputChannel("clutch_pedal"), "throttle": InputChannel("throttle")}
         self.queue = InputQueue()
         self.coalesced = dict.fromkeys(self.inputs, 0)  # good samples superseded within one tick
@@ -195,6 +201,7 @@ class DrivelineNode(Node):
         self.bridge_errors = 0
         self.reordered_inputs = 0
         self.out = None
+        self._rec_prev = None  # see _tick
 
         self._build_simulator()
         self._make_io()
@@ -232,7 +239,11 @@ class DrivelineNode(Node):
             self.get_logger().error(f"driveline_node NOT running (error state, diagnostics ERROR): {settings}")
         else:
             self.get_logger().info(f"driveline_node ready: {settings}")
+        # start-up is done: freeze its heap, and with the pacing thread collect only between
+        # ticks (gcctl.py: a full collection of this heap takes ~30 ms, in whichever thread)
+        self.gcctl.start(controlled=self._thread is not None)
         if self._thread is not None:
+            self._helper_threads_rt()
             self._thread.start()
 
     # -- parameters --------------------------------------------------------------------
@@ -464,6 +475,40 @@ class DrivelineNode(Node):
                     ch.stamp_s = max(ch.stamp_s, now - age)
 
     # -- the tick ----------------------------------------------------------------------------
+    def _helper_threads_rt(self) -> None:
+        """With the pacing thread at SCHED_FIFO P: the executor thread (this one) at P-1 and
+        the middleware's receive threads (Fast DDS ``dds.shm.*`` / ``dds.udp.*``) at P-2.
+
+        The executor thread runs Python now and then (a parameter or ~/reset request, its
+        1 s wake-up); preempted by the machine's other load while it holds the GIL, it kept
+        a tick waiting for milliseconds (priority inversion). The receive threads stamp
+        and queue the inputs; at normal scheduling a busy machine delays them by a CFS
+        time slice (the latency tail). Both only wake for work, so they cost no CPU at a
+        real-time priority; where SCHED_FIFO is not permitted nothing changes."""
+        prio = int(self.p["realtime_priority"])
+        if prio <= 2:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio - 1))
+            self.helper_sched["executor"] = f"SCHED_FIFO {prio - 1}"
+        except (OSError, AttributeError):
+            return  # not permitted: _pace_loop says so for the pacing thread
+        try:
+            tids = os.listdir("/proc/self/task")
+        except OSError:
+            return
+        n = 0
+        for tid in tids:
+            try:
+                with open(f"/proc/self/task/{tid}/comm") as f:
+                    comm = f.read().strip()
+                if comm.startswith(("dds.shm.", "dds.udp.")):
+                    os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(prio - 2))
+                    n += 1
+            except (OSError, ValueError):
+                continue
+        self.helper_sched["dds_receive_threads"] = f"{n} at SCHED_FIFO {prio - 2}"
+
     def _pace_loop(self) -> None:
         """Wall-clock pacing thread: tick at absolute deadlines k * period."""
         period = self.period_s
@@ -488,11 +533,19 @@ class DrivelineNode(Node):
             self._tick_guarded()
             if next_t >= next_diag:
                 next_diag = max(next_diag, next_t) + DIAG_PERIOD_S
-                self._publish_diagnostics()
+                if self._trace is not None:
+                    self._trace._gc_tick.clear()
+                    t0 = time.perf_counter_ns()
+                    self._publish_diagnostics()
+                    self._trace.note("diagnostics", t0, time.perf_counter_ns())
+                else:
+                    self._publish_diagnostics()
             next_t += period
             behind = time.monotonic() - next_t
             if behind > period:  # missed whole periods: the next tick catches them up
                 next_t += period * int(behind / period)
+            # the cyclic collector only here, between ticks, when it fits before the next one
+            self.gcctl.between_ticks(-behind)
 
     def _tick_guarded(self) -> None:
         try:
@@ -505,6 +558,10 @@ class DrivelineNode(Node):
             self._warn_throttled("tick", f"tick failed: {exc!r}")
 
     def _tick(self) -> None:
+        tr = self._trace
+        if tr is not None:
+            tr.reset_marks()
+            tr.begin()
         start = time.perf_counter()
         if self.error is not None or self.sim is None:
             if self.bridge is not None and self.out is not None and self.error.startswith("simulation"):
@@ -516,6 +573,8 @@ class DrivelineNode(Node):
         if self.bridge is not None:
             self._poll_can(now)
         self._drain_inputs(now)
+        if tr is not None:
+            tr.mark(1)
         if self.p["pacing"] == "realtime":
             if self.epoch_s is None:
                 self.epoch_s = now
@@ -533,6 +592,8 @@ class DrivelineNode(Node):
         self.last_clock_s = now
         self.tick_clock_s = now
         t_before = self.sim.time_s
+        if self._out_stale:  # the last tick's record: self.out after a divergence, as before
+            self._rec_prev = self.sim.copy_record(self._rec_prev)
         try:
             for stamp, pedal, thr in self.queue.pop_until(self.epoch_s + target):
                 t_in = stamp - self.epoch_s
@@ -540,21 +601,33 @@ class DrivelineNode(Node):
                     self.sim.advance_to(t_in)
                 self.sim.set_inputs(clutch_pedal=pedal, throttle=thr)
             if target > self.sim.time_s:
-                self.out = self.sim.advance_to(target)
+                self.sim.advance_to(target, output=False)  # self.out built when read
+                self._out_stale = True
             elif self.p["pacing"] == "lockstep" and self.sim.time_s <= t_before:
                 self.stats.tick(start, time.perf_counter(), 0.0)
                 return
         except Exception as exc:  # SimulationDiverged, or anything else from the physics
+            if self._out_stale:
+                self.out = self.sim.output(self._rec_prev)
             self._enter_divergence(exc)
             return
-        self._publish_outputs(self.out)
+        if tr is not None:
+            tr.mark(2)
+        self._publish_outputs()
+        if tr is not None:
+            tr.mark(3)
         if self.bridge is not None:
             try:
                 self.bridge.publish(self.out, now)
             except Exception as exc:
                 self.bridge_errors += 1
                 self._warn_throttled("can-pub", f"CAN bridge publish failed: {exc!r}")
-        self.stats.tick(start, time.perf_counter(), self.sim.time_s - t_before)
+        if tr is not None:
+            tr.mark(4)
+        end = time.perf_counter()
+        self.stats.tick(start, end, self.sim.time_s - t_before)
+        if tr is not None:
+            tr.end(int(start * 1e9), int(end * 1e9))
 
     def _can_report_divergence(self) -> None:
         """Keep the CAN outputs coming with the diverged flag set (the bus sees the error)."""
@@ -571,12 +644,34 @@ class DrivelineNode(Node):
         self.error = f"simulation diverged: {exc} (call ~/reset to restart)"
         self.get_logger().error(self.error)
 
-    def _publish_outputs(self, o) -> None:
-        t = self.epoch_s + o.time_s
-        self.pub_left.publish(self._wire_left.pack(t, o.tyre_force_lh_n, o.driveshaft_torque_lh_nm))
-        self.pub_right.publish(self._wire_right.pack(t, o.tyre_force_rh_n, o.driveshaft_torque_rh_nm))
+    @property
+    def out(self):
+        """The simulator's output record of the last tick (``Outputs``), built when first
+        read: the wheel torques need five of its numbers (``Simulator.hub_values``), the
+        whole record only joint_states, the CAN frames and the diagnostics."""
+        if self._out_stale:
+            self._out = self.sim.output()
+            self._out_stale = False
+        return self._out
+
+    @out.setter
+    def out(self, value) -> None:
+        self._out = value
+        self._out_stale = False
+
+    def _publish_outputs(self) -> None:
+        if self._out_stale:
+            time_s, fx_l, fx_r, my_l, my_r = self.sim.hub_values()
+        else:
+            o = self._out
+            time_s, fx_l, fx_r = o.time_s, o.tyre_force_lh_n, o.tyre_force_rh_n
+            my_l, my_r = o.driveshaft_torque_lh_nm, o.driveshaft_torque_rh_nm
+        t = self.epoch_s + time_s
+        self.pub_left.publish(self._wire_left.pack(t, fx_l, my_l))
+        self.pub_right.publish(self._wire_right.pack(t, fx_r, my_r))
         rate = self.p["joint_states_rate_hz"]
-        if rate > 0 and o.time_s >= self._next_joints_s:
+        if rate > 0 and time_s >= self._next_joints_s:
+            o = self.out
             # on the simulated-time grid k / rate, so the messages are evenly spaced
             jp = 1.0 / rate
             self._next_joints_s = (math.floor(o.time_s / jp + 1e-9) + 1) * jp
@@ -717,6 +812,8 @@ class DrivelineNode(Node):
             "clock_jumps_back": self.clock_jumps_back,
             "duplicate": self.duplicate or "",
             "joint_states_rate_hz": self.p["joint_states_rate_hz"],
+            **self.gcctl.status(),
+            **{f"sched_{k}": v for k, v in self.helper_sched.items()},
         }))
 
         # inputs
@@ -796,6 +893,12 @@ class DrivelineNode(Node):
         self._stop.set()
         if self._thread is not None and self._thread is not threading.current_thread():
             self._thread.join(timeout=2.0)
+        self.gcctl.stop()
+        if self._trace is not None:
+            try:
+                self._trace.write()
+            except OSError as exc:
+                self.get_logger().warning(f"tick trace not written: {exc!r}")
         if self.bridge is not None:
             try:
                 self.bridge.close()
@@ -828,7 +931,10 @@ def main(argv: list[str] | None = None) -> int:
     if bad:
         print(f"driveline_node: error: {bad}", file=sys.stderr)
         return 2
-    sys.setswitchinterval(0.0005)  # let the pacing thread in quickly when callbacks run
+    # A long switch interval: the pacing thread holds the GIL for a whole tick (< 1 ms) and
+    # releases it when it sleeps, so the executor thread never needs a forced switch; a short
+    # one (it was 0.5 ms) let the executor's Python take the GIL away in the middle of a tick.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     try:
         rclpy.init(args=argv)  # installs SIGINT and SIGTERM handlers: both shut down cleanly
     except Exception as exc:  # RCLError: bad --ros-args; its first line says what

@@ -274,12 +274,13 @@ class Simulator:
         self._target_s += dt_s
         return self.advance_to(self._target_s)
 
-    def advance_to(self, t_s: float) -> Outputs:
-        """Advance to simulated time ``t_s`` (to the step at or just before it)."""
+    def advance_to(self, t_s: float, output: bool = True) -> Outputs | None:
+        """Advance to simulated time ``t_s`` (to the step at or just before it); returns
+        ``output()`` (``output=False``: nothing, for a caller that reads ``hub_values``)."""
         self._target_s = max(self._target_s, t_s)
         n = int(math.floor(t_s / self.step_s + 1e-9)) - self._step
         self._run(max(n, 0))
-        return self.output()
+        return self.output() if output else None
 
     def advance_steps(self, n: int) -> Outputs:
         self._run(int(n))
@@ -313,8 +314,24 @@ class Simulator:
                                      f"non-finite); {divergence_hint(self.params, self.initial.gear, self.step_s)}")
 
     # -- outputs -------------------------------------------------------------------------
-    def output(self) -> Outputs:
+    def hub_values(self) -> tuple[float, float, float, float, float]:
+        """(time_s, tyre_force_lh_n, tyre_force_rh_n, driveshaft_torque_lh_nm,
+        driveshaft_torque_rh_nm) of the latest record, the same values as ``output()``
+        without building the whole record (the live node's per-tick path)."""
         r = self._out[0]
+        return (float(r[K.CH_T]), float(r[K.CH_FX]), float(r[K.CH_FX + 1]),
+                float(r[K.CH_ET + SHAFT_L]), float(r[K.CH_ET + SHAFT_R]))
+
+    def copy_record(self, buf: np.ndarray | None = None) -> np.ndarray:
+        """A copy of the latest output record (into ``buf`` if given), for ``output(record)``."""
+        if buf is None:
+            return self._out[0].copy()
+        buf[:] = self._out[0]
+        return buf
+
+    def output(self, record: np.ndarray | None = None) -> Outputs:
+        """The latest output record (or one saved by ``copy_record``)."""
+        r = self._out[0] if record is None else record
         et = r[K.CH_ET:K.CH_ET + N_ELEM]
         w = r[K.CH_W:K.CH_W + N_DOF]
         return Outputs(
@@ -336,7 +353,7 @@ class Simulator:
             clutch_slip_rad_s=float(r[K.CH_SLIP]),
             clutch_stuck=bool(r[K.CH_STUCK] > 0.5),
             clamp_load_n=float(r[K.CH_CLAMP]),
-            diverged=self.diverged,
+            diverged=self.diverged if record is None else False,  # a saved record predates a divergence
             vehicle_speed_lh_m_s=float(r[K.CH_VEH]),
             vehicle_speed_rh_m_s=float(r[K.CH_VEH + 1]),
             slip_ratio_lh=float(r[K.CH_KAPPA]),
