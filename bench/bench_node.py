@@ -30,7 +30,10 @@ Figures (window unless named otherwise):
 - drift_ms: simulated time against the middleware reception clock, end minus start of the
   window (minimum of reception - stamp over the first and the last second); drift_node_ms:
   the node's own figure;
-- latency_ms / latency_p99_ms / latency_max_ms (latency phase);
+- latency_ms / latency_p99_ms / latency_max_ms (latency phase), split into
+  latency_to_tick_* (publication of the step to the stamp of the tick that reflects it:
+  input delivery and the wait for the tick) and latency_tick_to_client_* (that stamp to
+  the reception of the tick's message: the tick's work and the output delivery);
 - cpu_percent: the node process's CPU time over the window, % of one core;
 - overruns / late_ticks: counted by the node during the window;
 - rss_start_mb / rss_end_mb / rss_growth_mb: the node's resident memory.
@@ -126,15 +129,16 @@ def busy_loop(seconds: float, busy_us: float, prio: int) -> dict:
         except (OSError, AttributeError):
             pass
     n = 1000
-    for _ in range(30):  # calibrate: the median of a few runs, scaled to busy_us
+    for _ in range(12):  # calibrate as it runs (after a 1 ms sleep: cold caches), median of 50
         ts = []
-        for _ in range(15):
+        for _ in range(50):
+            time.sleep(PERIOD_S)
             t = time.perf_counter()
             _busy(n)
             ts.append(time.perf_counter() - t)
         med = sorted(ts)[len(ts) // 2]
         n = max(100, int(n * (busy_us * 1e-6) / med))
-        if abs(med - busy_us * 1e-6) < 0.05 * busy_us * 1e-6:
+        if abs(med - busy_us * 1e-6) < 0.03 * busy_us * 1e-6:
             break
     nxt, busy = time.monotonic() + PERIOD_S, []
     end = time.monotonic() + seconds
@@ -145,6 +149,9 @@ def busy_loop(seconds: float, busy_us: float, prio: int) -> dict:
         t = time.perf_counter()
         _busy(n)
         busy.append(time.perf_counter() - t)
+        if len(busy) % 500 == 0:  # keep the median busy section at busy_us as the machine's speed varies
+            med = sorted(busy[-500:])[250]
+            n = max(100, int(n * (1.0 + 0.5 * ((busy_us * 1e-6) / med - 1.0))))
         nxt += PERIOD_S
         behind = time.monotonic() - nxt
         if behind > PERIOD_S:
@@ -564,6 +571,15 @@ def measure(a, node, client: Client, env: dict, idle: dict, domain: int) -> dict
             r.update(latency_ms=pct(lat, 50) * 1e3, latency_p99_ms=pct(lat, 99) * 1e3,
                      latency_max_ms=max(lat) * 1e3 if lat else math.nan, latency_samples=len(lat),
                      latency_unmatched=len(client.pending) - len(lat))
+            # where it went: publication of the step -> the stamp of the tick that reflects it
+            # (input delivery + waiting for the tick), and that stamp -> reception of the
+            # tick's wheel_torque/left here (the tick's work + output delivery)
+            to_tick = [(ns - t_pub) * 1e-9 for t_pub, ns in client.pending if ns in client.recv_by_stamp]
+            out = [(client.recv_by_stamp[ns] - ns) * 1e-9 for t_pub, ns in client.pending
+                   if ns in client.recv_by_stamp]
+            r.update(latency_to_tick_p50_ms=pct(to_tick, 50) * 1e3, latency_to_tick_p99_ms=pct(to_tick, 99) * 1e3,
+                     latency_tick_to_client_p50_ms=pct(out, 50) * 1e3,
+                     latency_tick_to_client_p99_ms=pct(out, 99) * 1e3)
     r["cores"] = os.cpu_count()
     r["load_average_1min"] = os.getloadavg()[0]
     return r

@@ -300,3 +300,58 @@ def test_full_transmit_buffer_drops_frames_but_keeps_the_bus():
     finally:
         FullBus.full = False
         bridge.close()
+
+
+def test_remote_fast_tx_writes_what_python_can_remote_reads_and_never_blocks():
+    """_RemoteTx frames are parsed by python-can-remote's own reader (its server side);
+    with nobody reading, writes stop fitting and report fewer frames sent instead of
+    blocking, and exactly the frames reported sent arrive, whole and in order."""
+    import socket
+    import threading
+
+    pytest.importorskip("can_remote")
+    from can_remote.protocol import RemoteProtocolBase
+    from can_remote.websocket import WebSocket
+
+    from can_bridge.bridge import _RemoteTx
+
+    a, b = socket.socketpair()
+    a.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+
+    class ClientWs:  # what _RemoteTx uses of the client's can_remote WebSocket
+        socket, mask, closed, _send_lock = a, True, False, threading.Lock()
+
+    tx = _RemoteTx(ClientWs)
+    expected = []
+    for i in range(50000):  # far beyond the socket buffers: must not block
+        batch = [(0x300 + k, bytes([i & 0xFF, k, 1, 2, 3, 4, 5, 6])) for k in range(3)]
+        n = tx.write([tx.frame(arb, False, data) for arb, data in batch])
+        expected += batch[:n]
+        if n < len(batch):
+            break
+    assert n < 3, "the socket never filled up"
+    assert tx.write([tx.frame(0x301, False, bytes(8))]) == 0  # still full: dropped, not waited for
+
+    got = []
+
+    def read():
+        srv = RemoteProtocolBase(WebSocket("ws://x/", "can.binary+json.v1", sock=b))
+        while True:
+            try:
+                m = srv.recv(5.0)
+            except Exception:  # WebsocketClosed at the end of the stream
+                return
+            if m is None:
+                return
+            got.append((m.arbitration_id, bytes(m.data), m.is_extended_id))
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    end = time.monotonic() + 10
+    while tx.pending and time.monotonic() < end:  # the torn frame's rest goes out first
+        tx.write([])
+        time.sleep(0.001)
+    assert not tx.pending
+    a.shutdown(socket.SHUT_WR)
+    reader.join(10)
+    assert got == [(arb, data, False) for arb, data in expected]

@@ -125,3 +125,44 @@ def test_bus_load_command_prints_the_table():
     r = subprocess.run([sys.executable, "-m", "can_bridge.dbc"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0
     assert "total" in r.stdout and "43.55%" in r.stdout
+
+
+def test_crc_table_equals_crccheck():
+    import random
+
+    from crccheck.crc import Crc8SaeJ1850
+
+    rnd = random.Random(7)
+    for _ in range(3000):
+        data = bytes(rnd.getrandbits(8) for _ in range(rnd.randint(0, 12)))
+        assert crc8_sae_j1850(data) == Crc8SaeJ1850.calc(data)
+
+
+def test_fast_codec_gives_cantools_bytes_and_values():
+    """The precomputed bit-field codec (every frame of the DBC has one) encodes to the same
+    bytes as cantools and decodes to the same values, of the same types, as cantools;
+    random values with NaN, inf and out-of-range ones among them (clamping counted alike)."""
+    import math
+    import random
+
+    db = Database()
+    rnd = random.Random(11)
+    assert all(f.codec is not None for f in db.frames.values())
+    for f in db.frames.values():
+        for _ in range(1500):
+            vals = {}
+            for s in f.message.signals:
+                lo = s.minimum if s.minimum is not None else -1e6
+                hi = s.maximum if s.maximum is not None else 1e6
+                r = rnd.random()
+                vals[s.name] = (rnd.choice([math.nan, math.inf, -math.inf, lo - 1.0, hi + 5.0, lo, hi]) if r < 0.15
+                                else rnd.uniform(lo, hi))
+            c0 = f.tx_counter
+            fast = f.encode(vals)
+            f.tx_counter = c0
+            ref = f.encode_cantools(vals)
+            assert fast == ref, (f.name, vals)
+            got = f.check_and_decode(fast[0])
+            want = f.message.decode(fast[0], decode_choices=False, scaling=True, allow_truncated=False)
+            assert got == want and all(type(got[k]) is type(want[k]) for k in want), f.name
+        f.tx_counter = 0

@@ -270,3 +270,57 @@ def test_float64_wire_decoding():
     assert float64_data(b"\x00\x00\x00\x00" + struct.pack(">d", 0.25)) == 0.25  # big-endian CDR
     with pytest.raises(ValueError):
         float64_data(b"\x00\x01\x00\x00\x01")
+
+
+def test_gc_control_freezes_and_collects_only_between_ticks_with_slack():
+    import gc
+
+    from ros_driveline.gcctl import GcControl
+
+    was_enabled = gc.isenabled()
+    g = GcControl(min_slack_s=0.0004, force_factor=20)
+    try:
+        g.start()
+        assert not gc.isenabled() and gc.get_freeze_count() > 0 and g.frozen == gc.get_freeze_count()
+        assert g.status()["gc_mode"] == "frozen, collected between ticks"
+
+        class Cycle:
+            pass
+
+        def garbage(n):
+            for _ in range(n):
+                a, b = Cycle(), Cycle()
+                a.b, b.a = b, a  # reference cycles: only the cyclic collector frees them
+
+        garbage(2000)
+        assert g.due() >= 0
+        assert g.between_ticks(0.0001) == 0.0 and sum(g.collections) == 0  # no time before the next tick
+        g.between_ticks(0.0008)  # time enough: the due generation is collected
+        assert sum(g.collections) == 1 and g.collected >= 2 and g.due() == -1
+        garbage(25 * g.threshold[0])  # a backlog past force_factor x threshold is collected anyway
+        g.between_ticks(0.0)
+        assert g.forced == 1 and sum(g.collections) == 2
+        st = g.status()
+        assert st["gc_collections_gen0"] + st["gc_collections_gen1"] + st["gc_collections_gen2"] == 2
+        assert st["gc_max_ms"] >= 0.0 and st["gc_frozen_objects"] > 0
+    finally:
+        g.stop()
+        gc.unfreeze()
+        if not was_enabled:
+            gc.disable()
+    assert gc.isenabled() or not was_enabled
+
+
+def test_simulator_hub_values_and_saved_record_equal_output():
+    from sim_core import InitialCondition, Simulator, load_params
+
+    s = Simulator(load_params(), InitialCondition(engine_speed_rpm=800.0))
+    s.set_inputs(clutch_pedal=0.0, throttle=0.5)
+    for t in (0.01, 0.2, 0.5):
+        assert s.advance_to(t, output=False) is None
+        o = s.output()
+        assert s.hub_values() == (o.time_s, o.tyre_force_lh_n, o.tyre_force_rh_n,
+                                  o.driveshaft_torque_lh_nm, o.driveshaft_torque_rh_nm)
+        saved = s.copy_record()
+        s.advance_to(t + 0.05)
+        assert s.output(saved) == o
