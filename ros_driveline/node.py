@@ -57,6 +57,8 @@ DIAG_PERIOD_S = 1.0
 DISCOVERY_S = 3.0  # look for a duplicate until this long after creation (usually seen in < 1 s; 1.5 s once missed it)
 WARN_PERIOD_S = 1.0
 SWITCH_INTERVAL_S = 0.02  # sys.setswitchinterval: see main()
+EXECUTOR_PERIOD_S = 0.05  # the pacing thread serves the executor (services) this often, between ticks
+EXECUTOR_MIN_SLACK_S = 0.0005  # ... when at least this much time is left before the next tick
 
 DIAG_TOPIC = "/diagnostics"  # absolute: the aggregator and rqt_robot_monitor read /diagnostics
 # Input QoS: best effort matches both reliable and best-effort publishers. The tick takes
@@ -162,9 +164,10 @@ def _fine_timer_slack() -> None:
 class DrivelineNode(Node):
     """The live driveline simulation.
 
-    Threads: with the wall clock, a pacing thread does all steady-state work (ticks,
-    inputs, outputs, diagnostics); the executor thread (rclpy.spin in main) only answers
-    parameter and ~/reset requests. With use_sim_time, timers in the executor do it all.
+    Threads: with the wall clock, a pacing thread does all the work (ticks, inputs,
+    outputs, diagnostics, and between ticks the executor: parameter and ~/reset requests,
+    see serve_executor_here); the main thread only waits for the shutdown. With
+    use_sim_time, timers in the executor (spun by the main thread) do it all.
     """
 
     def __init__(self, **kwargs: Any) -> None:
@@ -184,6 +187,7 @@ class DrivelineNode(Node):
         self.period_s = 1.0 / self.p["publish_rate_hz"]
         self.stats = TickStats(self.period_s)
         self._trace = _trace_from_env(self.period_s)  # DRIVELINE_TICK_TRACE=FILE (ticktrace.py)
+        self._executor = None  # set by serve_executor_here: the pacing thread serves it
         self.gcctl = GcControl()
         self.helper_sched: dict[str, str] = {}  # thread -> scheduling applied (see _helper_threads_rt)
         self.inputs = {"clutch_pedal": InputChannel("clutch_pedal"), "throttle": InputChannel("throttle")}
@@ -476,21 +480,21 @@ class DrivelineNode(Node):
 
     # -- the tick ----------------------------------------------------------------------------
     def _helper_threads_rt(self) -> None:
-        """With the pacing thread at SCHED_FIFO P: the executor thread (this one) at P-1 and
+        """With the pacing thread at SCHED_FIFO P: the main thread (this one) at P-1 and
         the middleware's receive threads (Fast DDS ``dds.shm.*`` / ``dds.udp.*``) at P-2.
 
-        The executor thread runs Python now and then (a parameter or ~/reset request, its
-        1 s wake-up); preempted by the machine's other load while it holds the GIL, it kept
-        a tick waiting for milliseconds (priority inversion). The receive threads stamp
-        and queue the inputs; at normal scheduling a busy machine delays them by a CFS
-        time slice (the latency tail). Both only wake for work, so they cost no CPU at a
-        real-time priority; where SCHED_FIFO is not permitted nothing changes."""
+        The main thread runs a few lines of Python every 5 s (wait_stopped); preempted by
+        the machine's other load while it holds the GIL, a thread keeps a tick waiting for
+        milliseconds (priority inversion). The receive threads stamp and queue the inputs;
+        at normal scheduling a busy machine delays them by a CFS time slice. Both only
+        wake for work, so they cost no CPU at a real-time priority; where SCHED_FIFO is
+        not permitted nothing changes."""
         prio = int(self.p["realtime_priority"])
         if prio <= 2:
             return
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio - 1))
-            self.helper_sched["executor"] = f"SCHED_FIFO {prio - 1}"
+            self.helper_sched["main_thread"] = f"SCHED_FIFO {prio - 1}"
         except (OSError, AttributeError):
             return  # not permitted: _pace_loop says so for the pacing thread
         try:
@@ -524,6 +528,7 @@ class DrivelineNode(Node):
         _fine_timer_slack()
         next_t = time.monotonic() + period
         next_diag = next_t + DIAG_PERIOD_S
+        next_exec = next_t
         while not self._stop.is_set():
             delay = next_t - time.monotonic()
             if delay > 0:
@@ -546,6 +551,46 @@ class DrivelineNode(Node):
                 next_t += period * int(behind / period)
             # the cyclic collector only here, between ticks, when it fits before the next one
             self.gcctl.between_ticks(-behind)
+            if self._executor is not None and next_t >= next_exec:
+                slack = next_t - time.monotonic()
+                if slack >= EXECUTOR_MIN_SLACK_S or next_t >= next_exec + 1.0:  # at least 1/s even when busy
+                    next_exec = next_t + EXECUTOR_PERIOD_S
+                    self._serve_executor()
+
+    def serve_executor_here(self, executor) -> bool:
+        """With the wall clock: let the pacing thread serve ``executor`` (parameter and
+        ~/reset requests) between ticks, so that no other thread of the node runs Python.
+
+        The executor's own Python per wake-up (its wait set, ~0.3 ms here) ran in the
+        main thread once a second; whenever the tick let the GIL go (a socket call of the
+        CAN bridge, a publish), that thread took it and the tick waited for it (seen as
+        overruns with a voluntary context switch). Returns False without the pacing
+        thread (use_sim_time: the executor runs the ticks; the caller spins it)."""
+        if self._thread is None:
+            return False
+        self._executor = executor
+        return True
+
+    def _serve_executor(self) -> None:
+        try:
+            if not rclpy.ok():
+                self._stop.set()
+                return
+            self._executor.spin_once(timeout_sec=0.0)
+        except ExternalShutdownException:
+            self._stop.set()
+        except Exception as exc:  # a failing callback must not stop the ticks
+            if not rclpy.ok():  # shut down between ok() and the wait ("context is not valid")
+                self._stop.set()
+                return
+            self._warn_throttled("executor", f"executor failed: {exc!r}")
+
+    def wait_stopped(self) -> None:
+        """The main thread with the pacing thread serving the executor: sleep (no Python)
+        until the pacing thread stops (shutdown seen, or a signal raises here)."""
+        while not self._stop.wait(5.0):
+            if not self._thread.is_alive() or not rclpy.ok():
+                self._stop.set()
 
     def _tick_guarded(self) -> None:
         try:
@@ -946,10 +991,15 @@ def main(argv: list[str] | None = None) -> int:
         node = DrivelineNode()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        # not rclpy.spin: with the wall clock nothing in the executor wakes it regularly, and
-        # a shutdown wake-up that rclpy missed (1 SIGTERM in ~20 here) left it waiting for ever
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=1.0)
+        if node.serve_executor_here(executor):
+            # the wall clock: the pacing thread serves the executor between ticks, so this
+            # thread runs no Python while the node runs (it held the GIL the ticks need)
+            node.wait_stopped()
+        else:
+            # not rclpy.spin: with nothing in the executor waking it regularly, a shutdown
+            # wake-up that rclpy missed (1 SIGTERM in ~20 here) left it waiting for ever
+            while rclpy.ok():
+                executor.spin_once(timeout_sec=1.0)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except StartupRefused as exc:

@@ -76,8 +76,8 @@ def test_diagnostics_sane_and_staleness(start_node, client):
     # the start-up heap is frozen and the cyclic collector runs only between ticks (gcctl.py)
     assert d["gc_mode"] == "frozen, collected between ticks" and int(d["gc_frozen_objects"]) > 10000
     assert int(d["gc_forced"]) >= 0 and fnum(d["gc_max_ms"]) >= 0.0
-    if "sched_executor" in d:  # SCHED_FIFO permitted: the threads that take the GIL or stamp inputs
-        assert d["sched_executor"] == "SCHED_FIFO 49" and d["sched_dds_receive_threads"].endswith("SCHED_FIFO 48")
+    if "sched_main_thread" in d:  # SCHED_FIFO permitted: the threads that take the GIL or stamp inputs
+        assert d["sched_main_thread"] == "SCHED_FIFO 49" and d["sched_dds_receive_threads"].endswith("SCHED_FIFO 48")
     sim_t, clock, epoch = fnum(d["sim_time_s"]), fnum(d["clock_time_s"]), fnum(d["sim_epoch_s"])
     assert sim_t > 1.0 and abs((clock - epoch) - sim_t) < 0.1
     # no inputs yet: both stale, WARN
