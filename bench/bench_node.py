@@ -113,14 +113,31 @@ def _busy(n: int) -> float:
     return x
 
 
-def busy_loop(seconds: float, busy_us: float, prio: int) -> dict:
+def busy_loop(seconds: float, busy_us: float, prio: int, wakes: int = 0) -> dict:
     """The node's overrun definition applied to a loop that does nothing but compute:
     at every 1 ms deadline, a fixed amount of pure Python work calibrated to take
     ``busy_us`` (about the node's median tick compute time); an iteration whose busy
     section took longer than the period is an "overrun". It runs with the scheduling of
     the node's pacing thread (SCHED_FIFO ``prio`` where permitted), so what stretches its
     busy sections - the hypervisor taking the vCPU, interrupts charged to the running
-    thread, the host - is what this machine does to any real-time thread, not the node."""
+    thread, the host - is what this machine does to any real-time thread, not the node.
+
+    ``wakes`` > 0: the busy section also wakes a partner process that many times per
+    iteration (a one-byte pipe write each; the partner blocks in read), as the node's
+    publishes wake the subscriber's receive thread: what the machine does to a tick that
+    wakes another CPU."""
+    partner = None
+    if wakes > 0:
+        rfd, wfd = os.pipe()
+        partner = os.fork()
+        if partner == 0:  # the partner: read until the pipe closes
+            os.close(wfd)
+            try:
+                while os.read(rfd, 4096):
+                    pass
+            finally:
+                os._exit(0)
+        os.close(rfd)
     sched = "normal scheduling"
     if prio > 0:
         try:
@@ -148,6 +165,8 @@ def busy_loop(seconds: float, busy_us: float, prio: int) -> dict:
             time.sleep(d)
         t = time.perf_counter()
         _busy(n)
+        for _ in range(wakes):
+            os.write(wfd, b"x")
         busy.append(time.perf_counter() - t)
         if len(busy) % 500 == 0:  # keep the median busy section at busy_us as the machine's speed varies
             med = sorted(busy[-500:])[250]
@@ -156,8 +175,11 @@ def busy_loop(seconds: float, busy_us: float, prio: int) -> dict:
         behind = time.monotonic() - nxt
         if behind > PERIOD_S:
             nxt += PERIOD_S * int(behind / PERIOD_S)
+    if partner is not None:
+        os.close(wfd)
+        os.waitpid(partner, 0)
     over = sum(1 for b in busy if b > PERIOD_S)
-    return {"busy_median_us": pct(busy, 50) * 1e6, "busy_p99_ms": pct(busy, 99) * 1e3,
+    return {"wakes_per_iteration": wakes, "busy_median_us": pct(busy, 50) * 1e6, "busy_p99_ms": pct(busy, 99) * 1e3,
             "busy_max_ms": max(busy) * 1e3 if busy else math.nan, "overruns": over,
             "iterations": len(busy), "sched": sched}
 
@@ -626,6 +648,7 @@ def main(argv=None) -> int:
     ap.add_argument("--busy-loop", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--busy-us", type=float, default=150.0, help=argparse.SUPPRESS)
     ap.add_argument("--busy-prio", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--busy-wakes", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--flood", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--flood-seconds", type=float, default=10.0, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -633,7 +656,7 @@ def main(argv=None) -> int:
         print(json.dumps(bare_loop(a.bare_loop)))
         return 0
     if a.busy_loop is not None:
-        print(json.dumps(busy_loop(a.busy_loop, a.busy_us, a.busy_prio)))
+        print(json.dumps(busy_loop(a.busy_loop, a.busy_us, a.busy_prio, a.busy_wakes)))
         return 0
     if a.flood is not None:
         print(json.dumps(flood(a.flood, a.flood_seconds)))
