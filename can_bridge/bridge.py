@@ -284,6 +284,17 @@ class _Link:
     def recv(self) -> can.Message | None:
         if self.bus is None:
             return None
+        fast = self._fast
+        if fast is not None and fast.pending:
+            # the library may answer from recv (a PONG, an error reply): never while one of
+            # our frames is torn on the stream; finish it first or leave receiving for later
+            try:
+                fast.write([])
+            except Exception as exc:
+                self._fail(exc, during="send")
+                return None
+            if fast.pending:
+                return None
         try:
             return self.bus.recv(timeout=0.0)
         except Exception as exc:  # the connection / interface went away

@@ -110,7 +110,8 @@ PARAMETERS: dict[str, tuple[Any, str, tuple[float, float] | None, bool, str]] = 
                None, True, "one of: realtime, lockstep"),
     "input_timeout_s": (0.1, "an input older than this is reported stale in diagnostics, s",
                         (0.001, 3600.0), False, ""),
-    "realtime_priority": (50, "SCHED_FIFO priority 1..99 of the wall-clock pacing thread (needs "
+    "realtime_priority": (50, "SCHED_FIFO priority 1..99 of the wall-clock pacing thread; the main "
+                           "thread runs at P-1 and the DDS receive threads at P-2 (needs "
                            "CAP_SYS_NICE or an rtprio limit; falls back to normal scheduling with a "
                            "warning); 0 = normal scheduling", None, True, "0..99"),
     "input_source": ("ros", "where driver inputs come from: ros (topics) or can (can_bridge)",
