@@ -56,6 +56,7 @@ FRAME_LEFT, FRAME_RIGHT = "wheel_front_left", "wheel_front_right"
 DIAG_PERIOD_S = 1.0
 DISCOVERY_S = 3.0  # look for a duplicate until this long after creation (usually seen in < 1 s; 1.5 s once missed it)
 WARN_PERIOD_S = 1.0
+REFUSAL_SETTLE_S = 0.5  # after a first duplicate is seen, look this much longer for the others
 SWITCH_INTERVAL_S = 0.02  # sys.setswitchinterval: see main()
 EXECUTOR_PERIOD_S = 0.05  # the pacing thread serves the executor (services) this often, between ticks
 EXECUTOR_MIN_SLACK_S = 0.0005  # ... when at least this much time is left before the next tick
@@ -786,6 +787,12 @@ class DrivelineNode(Node):
         while True:
             found = self._duplicates()
             if found:
+                # the graph fills in pieces (a publisher is often seen before its node's
+                # name): look a little longer so the refusal names everything there is
+                settle = time.monotonic() + REFUSAL_SETTLE_S
+                while len(found) < 1 + len(self._output_topics) and time.monotonic() < settle:
+                    time.sleep(0.05)
+                    found = self._duplicates() or found
                 raise self._refusal(found)
             if time.monotonic() >= end:
                 return
