@@ -22,10 +22,18 @@ Figures (window unless named otherwise):
 - jitter_p50/p99/max_ms: |interval between consecutive received output stamps - 1 ms|
   (each output is stamped with its tick's clock time, to one 10 us step);
   baseline_jitter_p99/max_ms: the bare loop during the window;
+- baseline_overruns: the node's overrun definition (a tick's compute > 1 ms) applied to a
+  second baseline process of the same run that does only pure Python computation of
+  --baseline-busy-us per 1 ms iteration, scheduled like the node's pacing thread
+  (SCHED_FIFO); baseline_busy_p99/max_ms its busy-section times. Overruns it has too are
+  the machine's (hypervisor, interrupts), not the node's;
 - drift_ms: simulated time against the middleware reception clock, end minus start of the
   window (minimum of reception - stamp over the first and the last second); drift_node_ms:
   the node's own figure;
-- latency_ms / latency_p99_ms / latency_max_ms (latency phase);
+- latency_ms / latency_p99_ms / latency_max_ms (latency phase), split into
+  latency_to_tick_* (publication of the step to the stamp of the tick that reflects it:
+  input delivery and the wait for the tick) and latency_tick_to_client_* (that stamp to
+  the reception of the tick's message: the tick's work and the output delivery);
 - cpu_percent: the node process's CPU time over the window, % of one core;
 - overruns / late_ticks: counted by the node during the window;
 - rss_start_mb / rss_end_mb / rss_growth_mb: the node's resident memory.
@@ -95,6 +103,85 @@ def bare_loop(seconds: float) -> dict:
         if behind > PERIOD_S:  # as the node's pacing: a late loop does not burst
             nxt += PERIOD_S * int(behind / PERIOD_S)
     return {"p50_ms": pct(j, 50) * 1e3, "p99_ms": pct(j, 99) * 1e3, "max_ms": max(j) * 1e3 if j else math.nan}
+
+
+def _busy(n: int) -> float:
+    """Pure Python arithmetic, no allocation, no system call: n iterations."""
+    x = 0.0
+    for i in range(n):
+        x += i * 0.5
+    return x
+
+
+def busy_loop(seconds: float, busy_us: float, prio: int, wakes: int = 0) -> dict:
+    """The node's overrun definition applied to a loop that does nothing but compute:
+    at every 1 ms deadline, a fixed amount of pure Python work calibrated to take
+    ``busy_us`` (about the node's median tick compute time); an iteration whose busy
+    section took longer than the period is an "overrun". It runs with the scheduling of
+    the node's pacing thread (SCHED_FIFO ``prio`` where permitted), so what stretches its
+    busy sections - the hypervisor taking the vCPU, interrupts charged to the running
+    thread, the host - is what this machine does to any real-time thread, not the node.
+
+    ``wakes`` > 0: the busy section also wakes a partner process that many times per
+    iteration (a one-byte pipe write each; the partner blocks in read), as the node's
+    publishes wake the subscriber's receive thread: what the machine does to a tick that
+    wakes another CPU."""
+    partner = None
+    if wakes > 0:
+        rfd, wfd = os.pipe()
+        partner = os.fork()
+        if partner == 0:  # the partner: read until the pipe closes
+            os.close(wfd)
+            try:
+                while os.read(rfd, 4096):
+                    pass
+            finally:
+                os._exit(0)
+        os.close(rfd)
+    sched = "normal scheduling"
+    if prio > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            sched = f"SCHED_FIFO {prio}"
+        except (OSError, AttributeError):
+            pass
+    n = 1000
+    for _ in range(12):  # calibrate as it runs (after a 1 ms sleep: cold caches), median of 50
+        ts = []
+        for _ in range(50):
+            time.sleep(PERIOD_S)
+            t = time.perf_counter()
+            _busy(n)
+            ts.append(time.perf_counter() - t)
+        med = sorted(ts)[len(ts) // 2]
+        n = max(100, int(n * (busy_us * 1e-6) / med))
+        if abs(med - busy_us * 1e-6) < 0.03 * busy_us * 1e-6:
+            break
+    nxt, busy = time.monotonic() + PERIOD_S, []
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        d = nxt - time.monotonic()
+        if d > 0:
+            time.sleep(d)
+        t = time.perf_counter()
+        _busy(n)
+        for _ in range(wakes):
+            os.write(wfd, b"x")
+        busy.append(time.perf_counter() - t)
+        if len(busy) % 500 == 0:  # keep the median busy section at busy_us as the machine's speed varies
+            med = sorted(busy[-500:])[250]
+            n = max(100, int(n * (1.0 + 0.5 * ((busy_us * 1e-6) / med - 1.0))))
+        nxt += PERIOD_S
+        behind = time.monotonic() - nxt
+        if behind > PERIOD_S:
+            nxt += PERIOD_S * int(behind / PERIOD_S)
+    if partner is not None:
+        os.close(wfd)
+        os.waitpid(partner, 0)
+    over = sum(1 for b in busy if b > PERIOD_S)
+    return {"wakes_per_iteration": wakes, "busy_median_us": pct(busy, 50) * 1e6, "busy_p99_ms": pct(busy, 99) * 1e3,
+            "busy_max_ms": max(busy) * 1e3 if busy else math.nan, "overruns": over,
+            "iterations": len(busy), "sched": sched}
 
 
 def flood(rate_hz: float, seconds: float) -> dict:
@@ -420,6 +507,9 @@ def measure(a, node, client: Client, env: dict, idle: dict, domain: int) -> dict
         print(f"bench_node: measuring for {a.duration:g} s (ROS_DOMAIN_ID={domain}"
               f"{', inputs flooded at %g Hz' % a.input_rate if a.input_rate else ''}) ...", file=sys.stderr, flush=True)
     base_p = _helper(["--bare-loop", str(a.duration)], env)
+    prio = 50 if a.rt_priority is None else a.rt_priority  # the node's realtime_priority default
+    busy_p = _helper(["--busy-loop", str(a.duration), "--busy-us", str(a.baseline_busy_us),
+                      "--busy-prio", str(prio)], env) if a.baseline_busy_us > 0 else None
     flood_p = _helper(["--flood", str(a.input_rate), "--flood-seconds", str(a.duration)], env) if a.input_rate else None
     i0 = dict(client.diag.get("inputs", {}))
     c0, w0, r0 = cpu_seconds(node.pid), time.monotonic(), rss_mb(node.pid)
@@ -428,6 +518,7 @@ def measure(a, node, client: Client, env: dict, idle: dict, domain: int) -> dict
     client.record = False
     c1, w1, r1 = cpu_seconds(node.pid), time.monotonic(), rss_mb(node.pid)
     base = _helper_result(base_p, 30)
+    busy = _helper_result(busy_p, 30) if busy_p else {}
     fl = _helper_result(flood_p, 30) if flood_p else {}
     client.run(1.2, node)  # the node's diagnostics of the end of the window
     i1 = dict(client.diag.get("inputs", {}))
@@ -462,6 +553,12 @@ def measure(a, node, client: Client, env: dict, idle: dict, domain: int) -> dict
         "baseline_jitter_p99_ms": base.get("p99_ms", math.nan),
         "baseline_jitter_max_ms": base.get("max_ms", math.nan),
         "baseline_idle_jitter_p99_ms": idle["p99_ms"],
+        # the node's overrun definition on a loop of pure computation (busy_loop)
+        "baseline_overruns": busy.get("overruns", None),
+        "baseline_busy_median_us": busy.get("busy_median_us", math.nan),
+        "baseline_busy_p99_ms": busy.get("busy_p99_ms", math.nan),
+        "baseline_busy_max_ms": busy.get("busy_max_ms", math.nan),
+        "baseline_busy_sched": busy.get("sched", None),
         "drift_ms": (min(last) - min(first)) * 1e3 if first and last else math.nan,
         "drift_node_ms": _num(d1, "drift_ms"),
         "cpu_percent": 100.0 * (c1 - c0) / span,
@@ -496,6 +593,15 @@ def measure(a, node, client: Client, env: dict, idle: dict, domain: int) -> dict
             r.update(latency_ms=pct(lat, 50) * 1e3, latency_p99_ms=pct(lat, 99) * 1e3,
                      latency_max_ms=max(lat) * 1e3 if lat else math.nan, latency_samples=len(lat),
                      latency_unmatched=len(client.pending) - len(lat))
+            # where it went: publication of the step -> the stamp of the tick that reflects it
+            # (input delivery + waiting for the tick), and that stamp -> reception of the
+            # tick's wheel_torque/left here (the tick's work + output delivery)
+            to_tick = [(ns - t_pub) * 1e-9 for t_pub, ns in client.pending if ns in client.recv_by_stamp]
+            out = [(client.recv_by_stamp[ns] - ns) * 1e-9 for t_pub, ns in client.pending
+                   if ns in client.recv_by_stamp]
+            r.update(latency_to_tick_p50_ms=pct(to_tick, 50) * 1e3, latency_to_tick_p99_ms=pct(to_tick, 99) * 1e3,
+                     latency_tick_to_client_p50_ms=pct(out, 50) * 1e3,
+                     latency_tick_to_client_p99_ms=pct(out, 99) * 1e3)
     r["cores"] = os.cpu_count()
     r["load_average_1min"] = os.getloadavg()[0]
     return r
@@ -535,12 +641,22 @@ def main(argv=None) -> int:
                          "permitted; 0 = normal scheduling)")
     ap.add_argument("--chrt", type=int, default=0, metavar="N",
                     help="start the whole node process under `chrt -f N` (every thread SCHED_FIFO; default off)")
+    ap.add_argument("--baseline-busy-us", type=float, default=150.0, metavar="US",
+                    help="busy work per 1 ms iteration of the busy-loop baseline, us (about the node's "
+                         "median tick compute; default 150; 0 = no busy-loop baseline)")
     ap.add_argument("--bare-loop", type=float, help=argparse.SUPPRESS)  # helper process modes
+    ap.add_argument("--busy-loop", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--busy-us", type=float, default=150.0, help=argparse.SUPPRESS)
+    ap.add_argument("--busy-prio", type=int, default=0, help=argparse.SUPPRESS)
+    ap.add_argument("--busy-wakes", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--flood", type=float, help=argparse.SUPPRESS)
     ap.add_argument("--flood-seconds", type=float, default=10.0, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.bare_loop is not None:
         print(json.dumps(bare_loop(a.bare_loop)))
+        return 0
+    if a.busy_loop is not None:
+        print(json.dumps(busy_loop(a.busy_loop, a.busy_us, a.busy_prio, a.busy_wakes)))
         return 0
     if a.flood is not None:
         print(json.dumps(flood(a.flood, a.flood_seconds)))
