@@ -247,6 +247,10 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 3
         try:
             yield client
         finally:
+            # an interrupted cluster's shutdown can log a traceback from Dask's own callbacks
+            # (distributed.utils cancel racing the close): not the user's business either
+            for lg in quiet:
+                lg.setLevel(logging.CRITICAL)
             client.close()
             if cluster is not None:
                 cluster.close()
