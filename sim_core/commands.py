@@ -250,21 +250,30 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise CommandError("--workers sizes the local cluster; an existing cluster (--scheduler) has its own")
     out = args.out or f"out/sweep_{spec.name}"
 
-    def on_term(signum, frame):  # a terminated sweep stops like Ctrl-C: cluster closed, rows kept
-        raise KeyboardInterrupt
+    import threading
 
-    old = signal.signal(signal.SIGTERM, on_term)
+    stop = threading.Event()
+
+    def on_signal(signum, frame):
+        # SIGTERM and Ctrl-C stop the sweep between two waits of the driver (cluster closed,
+        # rows kept); a second one interrupts at once
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    old = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
     try:
         outcome = run_sweep(spec, out, scheduler=args.scheduler, workers=args.workers, resume=args.resume,
                             chunk_size=args.chunk_size, progress=not args.json, extra_overrides=overrides,
-                            connect_timeout_s=args.timeout)
+                            connect_timeout_s=args.timeout, stop=stop)
     except SweepInterrupted as exc:
         print(f"driveline sweep: {exc}", file=sys.stderr)
         return 130
     except (SweepError, StoreError) as exc:
         raise CommandError(str(exc)) from None
     finally:
-        signal.signal(signal.SIGTERM, old)
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
     data = R.load(out)
     summ = R.summary(data)
     sens = R.sensitivity(data)

@@ -15,6 +15,7 @@ import logging
 import math
 import os
 import sys
+import threading
 import time
 import uuid
 from dataclasses import asdict, dataclass, field
@@ -88,8 +89,13 @@ def base_identity(spec: SweepSpec, extra_overrides: dict | None) -> dict:
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
               resume: bool = False, chunk_size: int | None = None, progress: bool = True,
-              extra_overrides: dict | None = None, connect_timeout_s: float = 30.0) -> SweepOutcome:
+              extra_overrides: dict | None = None, connect_timeout_s: float = 30.0,
+              stop: threading.Event | None = None) -> SweepOutcome:
+    """Run (or resume) a sweep. ``stop``: set it (e.g. from a signal handler) to end the sweep
+    as Ctrl-C does, between two waits of the driver loop: raising from a signal handler
+    inside Dask's own calls left the client half-way (a traceback, once a hang at close)."""
     t_start = time.perf_counter()
+    stop = stop or threading.Event()
     out_dir = Path(out_dir)
     design = build_design(spec)
     with DirectoryLock(out_dir):
@@ -108,7 +114,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
             chunks = [Chunk(job, tuple((i, design.values[i]) for i in todo[k:k + cs]))
                       for k in range(0, len(todo), cs)]
             t_run = time.perf_counter()
-            ran, failed = _submit_and_store(client, store, chunks, spec, len(done), design.size, progress)
+            ran, failed = _submit_and_store(client, store, chunks, spec, len(done), design.size, progress, stop)
             run_wall = time.perf_counter() - t_run
         if not failed:
             store.finish()
@@ -136,7 +142,7 @@ def _job(spec: SweepSpec, extra_overrides: dict | None) -> Job:
 
 
 def _submit_and_store(client, store: SweepStore, chunks: list[Chunk], spec: SweepSpec, done_before: int,
-                      size: int, progress: bool) -> tuple[int, list[str]]:
+                      size: int, progress: bool, stop: threading.Event) -> tuple[int, list[str]]:
     from distributed import wait
     from tqdm import tqdm
 
@@ -157,8 +163,10 @@ def _submit_and_store(client, store: SweepStore, chunks: list[Chunk], spec: Swee
     no_worker_since: float | None = None
     try:
         while pending:
+            if stop.is_set():
+                raise KeyboardInterrupt
             try:
-                done, pending = wait(pending, timeout=2.0, return_when="FIRST_COMPLETED")
+                done, pending = wait(pending, timeout=0.5, return_when="FIRST_COMPLETED")
             except TimeoutError:
                 done = set()
             for fut in done:
