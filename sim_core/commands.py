@@ -63,7 +63,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, metavar="N", help="local cluster worker processes (default: all cores)")
     p.add_argument("--out", metavar="DIR", help="results directory (default: out/sweep_NAME)")
     p.add_argument("--resume", action="store_true", help="continue the sweep already in --out (runs only missing rows)")
-    p.add_argument("--chunk-size", type=int, metavar="N", help="variants per Dask task (default: automatic, at most 8)")
+    p.add_argument("--chunk-size", type=int, metavar="N",
+                   help="variants per Dask task (default: automatic; an RK4 sweep one lock-step block of 16 once "
+                        "every worker gets one, otherwise at most 8)")
     p.add_argument("--timeout", type=float, default=30.0, metavar="S",
                    help="seconds to wait for the scheduler and its first worker (default 30)")
     p.add_argument("--no-plots", action="store_true", help="write no PNG plots")

@@ -622,10 +622,8 @@ def advance(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, stats
     sub_t = np.empty(N_ELEM)
     sub_aux = np.empty(K.N_AUX)
 
-    pedal = min(max(u[K.U_PEDAL], 0.0), 1.0)
     throttle = min(max(u[K.U_THROTTLE], 0.0), 1.0)
-    _, _, o_rel = K._tables(p)
-    target = p[K.SC_FMAX] * K.interp(pedal, p, o_rel, int(p[K.SC_N_REL]))
+    target = K.clamp_target_n(u[K.U_PEDAL], p)
     rate = p[K.SC_RATE]
 
     for s in range(n_steps):

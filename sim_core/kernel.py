@@ -182,6 +182,13 @@ def _tables(p):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
+def clamp_target_n(pedal, p):
+    """The clamp load [N] the release system heads for at a pedal position (clipped to 0..1)."""
+    _, _, o_rel = _tables(p)
+    return p[SC_FMAX] * interp(min(max(pedal, 0.0), 1.0), p, o_rel, int(p[SC_N_REL]))
+
+
+@njit(cache=True, error_model="numpy", _nrt=False)
 def damper_torque(d, p):
     """Piecewise-linear damper characteristic, stop stiffness beyond the table."""
     o = P_TABLES
@@ -534,10 +541,8 @@ def advance(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row):
     aux = np.empty(N_AUX)
     scratch_aux = np.empty(N_AUX)
 
-    pedal = min(max(u[U_PEDAL], 0.0), 1.0)
     throttle = min(max(u[U_THROTTLE], 0.0), 1.0)
-    _, _, o_rel = _tables(p)
-    clamp_target = p[SC_FMAX] * interp(pedal, p, o_rel, int(p[SC_N_REL]))
+    clamp_target = clamp_target_n(u[U_PEDAL], p)
     dF = p[SC_RATE] * h
     half = 0.5 * h
     sixth = h / 6.0

@@ -60,6 +60,12 @@ class SimulationDiverged(RuntimeError):
 RK4_LIMIT = 2.78  # fixed-step RK4 is stable for an undamped mode while omega * h < 2.78
 
 
+def rk4_diverged(time_s: float, params: VehicleModel, gear: str, step_s: float) -> SimulationDiverged:
+    """The error of an RK4 run whose state stopped being finite at ``time_s``."""
+    return SimulationDiverged(f"simulation diverged at t = {time_s:.6f} s (the state became non-finite); "
+                              f"{divergence_hint(params, gear, step_s)}")
+
+
 def divergence_hint(params: VehicleModel, gear: str, step_s: float) -> str:
     """The likely cause of a divergence, for the error message: the fastest local
     oscillator (one coupling between its two inertias) against RK4's stability limit."""
@@ -310,8 +316,7 @@ class Simulator:
                     f"the fast integrator could not solve a step at t = {self.time_s:.6f} s even in "
                     f"{I.H_MIN_S * 1e6:g} us sub-steps: sustained clutch stick-slip (judder, repeated "
                     f"re-slips) and extreme element values are outside what it handles; use --integrator rk4")
-            raise SimulationDiverged(f"simulation diverged at t = {self.time_s:.6f} s (the state became "
-                                     f"non-finite); {divergence_hint(self.params, self.initial.gear, self.step_s)}")
+            raise rk4_diverged(self.time_s, self.params, self.initial.gear, self.step_s)
 
     # -- outputs -------------------------------------------------------------------------
     def hub_values(self) -> tuple[float, float, float, float, float]:

@@ -121,13 +121,17 @@ class StudyResult:
 Work = tuple  # (parameters, variant, scenario name, integrator, step_s or None)
 
 
-def _case(args: Work):
-    """The parameter set and scenario of one work item."""
+def _scenario(args: Work):
     from .scenario import load_scenario
 
-    params, variant, scenario_name, _, _ = args
-    p = params.replace(variant.overrides) if variant.overrides else params
-    return p, load_scenario(scenario_name).replace(record_interval_s=1e-3, **variant.scenario)
+    _, variant, scenario_name, _, _ = args
+    return load_scenario(scenario_name).replace(record_interval_s=1e-3, **variant.scenario)
+
+
+def _case(args: Work):
+    """The parameter set and scenario of one work item."""
+    params, variant = args[0], args[1]
+    return (params.replace(variant.overrides) if variant.overrides else params), _scenario(args)
 
 
 def _result(variant: Variant, h) -> VariantResult:
@@ -167,7 +171,7 @@ def _units(work: list[Work], jobs: int) -> list[list[int]]:
     units = []
     for i, w in enumerate(work):
         if w[3] == "rk4":
-            groups.setdefault((w[4], timing(_case(w)[1])), []).append(i)
+            groups.setdefault((w[4], timing(_scenario(w))), []).append(i)
         else:
             units.append([i])
     for idx in groups.values():

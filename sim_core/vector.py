@@ -33,7 +33,7 @@ from numba import literally, njit, types
 from numba.extending import intrinsic
 
 from . import kernel as K
-from .layout import N_DOF, N_ELEM
+from .layout import N_ELEM
 
 NV = 16  # variants per block: 2 AVX-512 / 4 AVX2 registers of float64 per quantity
 # a block always computes NV lanes, and costs about five single runs (bench/bench_sim.py):
@@ -457,12 +457,6 @@ def advance_b(W, PV, n_steps, step0, h, REC, rec_every):
 
 
 # -- Python side ----------------------------------------------------------------------------
-def _clamp_target_n(p: np.ndarray, pedal: float) -> float:
-    """The clamp load the release system heads for at a pedal position (kernel.advance's)."""
-    _, _, o_rel = K._tables(p)
-    return float(p[K.SC_FMAX] * K.interp(min(max(pedal, 0.0), 1.0), p, o_rel, int(p[K.SC_N_REL])))
-
-
 def timing(scenario) -> tuple[float, float, float]:
     """What the scenarios of one simulate_many call must share: duration, pedal release
     time and record interval [s]."""
@@ -483,8 +477,7 @@ def simulate_many(scenarios, params_list, *, step_s: float | None = None):
     tyre-road slip, a damper table of more than MAX_DMP_POINTS points or a full-load curve of
     more than MAX_FL_POINTS runs on its own."""
     from .batch import HISTORY_LIMIT_BYTES, check_run, history_bytes, simulate, simulator_for
-    from .history import History
-    from .simulator import SimulationDiverged, check_step_s, divergence_hint
+    from .simulator import SimulationDiverged, check_step_s
 
     if len(scenarios) != len(params_list) or not scenarios:
         raise ValueError("simulate_many needs as many scenarios as parameter sets (at least one)")
@@ -516,10 +509,7 @@ def simulate_many(scenarios, params_list, *, step_s: float | None = None):
                 out[i] = exc
     for b0 in range(0, len(lock_step), NV):
         idx = lock_step[b0:b0 + NV]
-        res = _run_block([sims[i] for i in idx], scenarios[idx[0]], step_s, History,
-                         lambda sim, t: SimulationDiverged(
-                             f"simulation diverged at t = {t:.6f} s (the state became non-finite); "
-                             f"{divergence_hint(sim.params, sim.initial.gear, step_s)}"))
+        res = _run_block([sims[i] for i in idx], scenarios[idx[0]], step_s)
         for i, r in zip(idx, res):
             out[i] = r
     return out
@@ -533,7 +523,10 @@ def _aligned_zeros(n: int) -> np.ndarray:
     return buf[skip:skip + n]
 
 
-def _run_block(sims, s0, step_s, History, diverged):
+def _run_block(sims, s0, step_s):
+    from .history import History
+    from .simulator import rk4_diverged
+
     n = len(sims)
     cols = list(range(n)) + [n - 1] * (NV - n)  # pad with copies of the last variant
     W = _aligned_zeros(BLOCK_SIZE)
@@ -568,7 +561,7 @@ def _run_block(sims, s0, step_s, History, diverged):
         if n_steps <= 0 or np.all(rows[R_DIV] >= 0):  # nothing to run, or every lane has diverged
             return
         for v, c in enumerate(cols):
-            rows[R_TARGET, v] = _clamp_target_n(sims[c]._p, pedal_of(sims[c]))
+            rows[R_TARGET, v] = K.clamp_target_n(pedal_of(sims[c]), sims[c]._p)
         rec = np.empty((n, n_steps // rec_every + 2, K.N_CH))
         rows[R_Z + K.Z_NREC] = 0.0
         advance_b(W, PV, n_steps, step, step_s, rec, rec_every)
@@ -580,7 +573,7 @@ def _run_block(sims, s0, step_s, History, diverged):
     out = []
     for v, sim in enumerate(sims):
         if rows[R_DIV, v] >= 0:  # the single run stops at the end of the step that diverged
-            out.append(diverged(sim, (rows[R_DIV, v] + 1) * step_s))
+            out.append(rk4_diverged((rows[R_DIV, v] + 1) * step_s, sim.params, sim.initial.gear, step_s))
             continue
         stuck = rows[R_Z + K.Z_STUCK, v] > 0.5
         peaks = rows[R_PK:R_PK + 4 * K.N_PEAK_ROWS, v].reshape(4, K.N_PEAK_ROWS).T.copy()
