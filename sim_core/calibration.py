@@ -26,7 +26,7 @@ from scipy.optimize import least_squares
 from .history import WFT_SAMPLE_S, History, crest_index, read_trace, transducer_samples, wft_record
 from .params import ParameterError, VehicleModel, to_dict
 from .scenario import Scenario
-from .validation import Measured, compare_side, first_rise_s
+from .validation import Measured, check_one_clock, first_rise_s, shared_shift
 
 SIDES = (("lh", "driveshaft_lh"), ("rh", "driveshaft_rh"))
 DIFF_STEP = 2e-3  # relative finite-difference step: well above the integrator's noise floor
@@ -198,11 +198,11 @@ class TraceObjective:
 
     def start(self, h: History) -> None:
         """Initial alignment from the start simulation: first rises, then least RMS (as `validate`)."""
+        check_one_clock(h, self.measured)
         self.rise_simulated_s = first_rise_s(h.t, h.torque("driveshaft_lh") + h.torque("driveshaft_rh"))
         offset = self.rise_measured_s - self.rise_simulated_s
-        fine = [compare_side(h.t + offset, h.torque(elem), self.t, self.meas[side],
-                             self.max_shift_s).alignment_shift_s for side, elem in SIDES]
-        s0 = offset + float(np.mean(fine))
+        s0 = offset + shared_shift(h.t + offset, [h.torque(elem) for _, elem in SIDES], self.t,
+                                   [self.meas[side] for side, _ in SIDES], self.max_shift_s)
         self.extras = (Extra("time_shift_s", s0, s0 - 0.05, s0 + 0.05, 0.01),)
 
     def _read(self, h: History, extra: Sequence[float]) -> list[tuple[str, np.ndarray, tuple[float, float]]]:

@@ -35,8 +35,9 @@ class SideComparison:
     ring_frequency_simulated_hz: float
     fft_peak_measured_hz: float  # largest FFT peak over FFT_WINDOW_S after the peak
     fft_peak_simulated_hz: float
-    alignment_shift_s: float  # shift applied to the simulation before the RMS
+    alignment_shift_s: float  # shift applied to the simulation before the RMS: one for both sides (one clock)
     rms_error_nm: float
+    alignment_residual_s: float = 0.0  # this side's own least-RMS shift minus the shared one
 
 
 @dataclass(frozen=True)
@@ -44,10 +45,13 @@ class Comparison:
     sides: dict[str, SideComparison]
     rise_measured_s: float = math.nan  # the event both are aligned on, on each time axis
     rise_simulated_s: float = math.nan
+    rh_minus_lh_rise_s: tuple[float, float] = (math.nan, math.nan)  # (measured, simulated)
 
     def as_dict(self) -> dict:
         return {**{side: asdict(c) for side, c in self.sides.items()},
                 "first_rise_s": {"measured": self.rise_measured_s, "simulated": self.rise_simulated_s},
+                "rh_minus_lh_first_rise_s": {"measured": self.rh_minus_lh_rise_s[0],
+                                             "simulated": self.rh_minus_lh_rise_s[1]},
                 "fft_window_s": FFT_WINDOW_S}
 
 
@@ -382,11 +386,11 @@ def _on_grid(t: np.ndarray, y: np.ndarray, t0: float, g: float, n: int) -> tuple
     return np.where(mask, np.interp(grid, t, y), 0.0), mask
 
 
-def best_shift(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_meas: np.ndarray,
-               max_shift_s: float = MAX_SHIFT_S) -> float:
-    """The shift s of the simulation (sim(t - s) against meas(t)) with the least RMS
-    difference, |s| <= max_shift_s, by FFT correlation on a common uniform grid (step
-    = the coarser of the two sample steps), refined between grid points by a parabola."""
+def _mse_by_lag(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_meas: np.ndarray,
+                max_shift_s: float) -> tuple[np.ndarray, float, int]:
+    """(mean squared difference at each lag -k .. k, grid step g, k): the simulation
+    shifted by lag * g against the measurement, by FFT correlation on a common uniform
+    grid (step = the coarser of the two sample steps); inf where under 16 samples overlap."""
     g = max(_step(t_meas), _step(t_sim))
     t0 = min(t_sim[0], t_meas[0])
     n = int(np.floor((max(t_sim[-1], t_meas[-1]) - t0) / g)) + 1
@@ -404,10 +408,14 @@ def best_shift(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_meas:
 
     count = corr(Fm, Fq)
     sq = corr(F(m * a * a), Fq) + corr(Fm, F(q * b * b)) - 2 * corr(F(m * a), F(q * b))
-    ok = count > 15.5
-    if not np.any(ok):
+    mse = np.where(count > 15.5, np.maximum(sq, 0.0) / np.maximum(count, 1.0), np.inf)
+    return mse, g, k
+
+
+def _least(mse: np.ndarray, g: float, k: int) -> float:
+    """The lag of least ``mse`` in seconds, refined between grid points by a parabola."""
+    if not np.any(np.isfinite(mse)):
         return 0.0
-    mse = np.where(ok, np.maximum(sq, 0.0) / np.maximum(count, 1.0), np.inf)
     j = int(np.argmin(mse))
     frac = 0.0
     if 0 < j < len(mse) - 1 and np.all(np.isfinite(mse[j - 1:j + 2])):
@@ -417,13 +425,31 @@ def best_shift(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_meas:
     return float((j - k + frac) * g)
 
 
+def best_shift(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_meas: np.ndarray,
+               max_shift_s: float = MAX_SHIFT_S) -> float:
+    """The shift s of the simulation (sim(t - s) against meas(t)) with the least RMS
+    difference, |s| <= max_shift_s (``_mse_by_lag``)."""
+    return _least(*_mse_by_lag(t_sim, y_sim, t_meas, y_meas, max_shift_s))
+
+
+def shared_shift(t_sim: np.ndarray, ys_sim: list[np.ndarray], t_meas: np.ndarray, ys_meas: list[np.ndarray],
+                 max_shift_s: float = MAX_SHIFT_S) -> float:
+    """One shift for several channels of one clock (LH and RH): least RMS of all of them
+    together, so a channel's own timing error stays in its residual instead of being
+    aligned away."""
+    curves = [_mse_by_lag(t_sim, a, t_meas, b, max_shift_s) for a, b in zip(ys_sim, ys_meas)]
+    return _least(sum(c[0] for c in curves), curves[0][1], curves[0][2])
+
+
 def compare_side(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_meas: np.ndarray,
-                 max_shift_s: float = MAX_SHIFT_S) -> SideComparison:
-    """One side, the simulation already on the measurement's time axis (first rises aligned)."""
+                 max_shift_s: float = MAX_SHIFT_S, shift_s: float | None = None) -> SideComparison:
+    """One side, the simulation already on the measurement's time axis (first rises
+    aligned), moved by ``shift_s`` (the sides' shared shift; None: this side's own)."""
     ps, ts = _peak(t_sim, y_sim)
     pm, tm = _peak(t_meas, y_meas)
     t_rec, y_rec = wft_record(t_meas, y_meas)  # a dense DAQ record: its 1 kHz samples (same band)
-    best = best_shift(t_sim, y_sim, t_meas, y_meas, max_shift_s)
+    own = best_shift(t_sim, y_sim, t_meas, y_meas, max_shift_s)
+    best = own if shift_s is None else shift_s
     sel = (t_meas - best >= t_sim[0]) & (t_meas - best <= t_sim[-1])
     ys = np.interp(t_meas[sel] - best, t_sim, y_sim)
     best_rms = float(np.sqrt(np.mean((ys - y_meas[sel]) ** 2))) if sel.sum() else math.inf
@@ -433,7 +459,7 @@ def compare_side(t_sim: np.ndarray, y_sim: np.ndarray, t_meas: np.ndarray, y_mea
         peak_time_shift_s=ts - tm,
         ring_frequency_measured_hz=wft_read(t_rec, y_rec)[1], ring_frequency_simulated_hz=wft_read(t_sim, y_sim)[1],
         fft_peak_measured_hz=fft_peak_hz(t_rec, y_rec), fft_peak_simulated_hz=fft_peak_hz(t_sim, y_sim),
-        alignment_shift_s=best, rms_error_nm=best_rms,
+        alignment_shift_s=best, rms_error_nm=best_rms, alignment_residual_s=own - best,
     )
 
 
@@ -455,12 +481,44 @@ def compare(h: History, measured: Measured, max_shift_s: float = MAX_SHIFT_S) ->
     offset = rise_m - rise_s
     t_sim = h.t + offset
     check_time_axes(t_sim, measured.time_s, measured.source)
+    skew = check_one_clock(h, measured)
+    sims = [h.torque(elem) for elem in SIDES.values()]
+    meas = [getattr(measured, f"{side}_nm") for side in SIDES]
+    shared = shared_shift(t_sim, sims, measured.time_s, meas, max_shift_s)
     sides = {}
-    for side, elem in SIDES.items():
-        c = compare_side(t_sim, h.torque(elem), measured.time_s, getattr(measured, f"{side}_nm"), max_shift_s)
+    for (side, elem), y_sim, y_meas in zip(SIDES.items(), sims, meas):
+        c = compare_side(t_sim, y_sim, measured.time_s, y_meas, max_shift_s, shift_s=shared)
         _check_same_event(c, side, measured.source, rise_m, max_shift_s, _step(measured.time_s))
         sides[side] = dataclasses.replace(c, alignment_shift_s=offset + c.alignment_shift_s)
-    return Comparison(sides, rise_m, rise_s)
+    return Comparison(sides, rise_m, rise_s, skew)
+
+
+SKEW_LIMIT_S = 4e-3  # measured RH - LH first rises this far from the simulation's: a skewed channel
+SKEW_LIMIT_SAMPLES = 3  # (or this many of the record's samples, if coarser)
+
+
+def check_one_clock(h: History, measured: Measured) -> tuple[float, float]:
+    """(measured, simulated) RH - LH first-rise time; refuse (``NotComparable``) when the
+    two differ by more than a model's error moves them.
+
+    Both transducers are read by one logger on one clock, and the clutch starts both
+    sides' torque at once: the first rise of each side is where the model's timing is
+    surest (halving or doubling one side's halfshaft or tyre stiffness moved the RH - LH
+    difference by under 2 ms, while each side's least-RMS shift moved by up to 12 ms).
+    A channel delayed against the other (a skewed channel, a splice of two runs) shows
+    there, and no one alignment of both sides could make it a match."""
+    m = [first_rise_s(measured.time_s, getattr(measured, f"{side}_nm")) for side in SIDES]
+    s = [first_rise_s(h.t, h.torque(elem)) for elem in SIDES.values()]
+    dm, ds = m[1] - m[0], s[1] - s[0]
+    limit = max(SKEW_LIMIT_S, SKEW_LIMIT_SAMPLES * _step(measured.time_s))
+    if abs(dm - ds) > limit:
+        raise NotComparable(
+            f"{measured.source}: the RH torque's first rise comes {dm * 1e3:+.1f} ms from the LH's "
+            f"(at {m[0]:.4f} s), the simulation's {ds * 1e3:+.1f} ms: {abs(dm - ds) * 1e3:.1f} ms apart, "
+            f"more than the {limit * 1e3:.0f} ms a model's error moves them; both sides are one clock and one "
+            f"event, so one channel is delayed against the other (a skewed channel, or a splice of two runs?): "
+            f"not compared")
+    return dm, ds
 
 
 def _check_same_event(c: SideComparison, side: str, source: str, rise_m: float, window_s: float, dt: float) -> None:
@@ -495,12 +553,16 @@ def report_text(c: Comparison) -> str:
         ("ring frequency simulated [Hz]", "ring_frequency_simulated_hz", "{:.2f}"),
         (f"FFT peak over {FFT_WINDOW_S:g} s, measured [Hz]", "fft_peak_measured_hz", "{:.2f}"),
         (f"FFT peak over {FFT_WINDOW_S:g} s, simulated [Hz]", "fft_peak_simulated_hz", "{:.2f}"),
-        ("alignment shift of the simulation [s]", "alignment_shift_s", "{:+.4f}"),
+        ("alignment shift, LH and RH as one [s]", "alignment_shift_s", "{:+.4f}"),
         ("RMS error after alignment [N m]", "rms_error_nm", "{:.1f}"),
+        ("this side's own best shift - that [s]", "alignment_residual_s", "{:+.4f}"),
     ]
     for label, key, fmt in fields:
         rows.append(f"{label:<40} {fmt.format(getattr(c.sides['lh'], key)):>12} "
                     f"{fmt.format(getattr(c.sides['rh'], key)):>12}")
+    dm, ds = c.rh_minus_lh_rise_s
     rows.append(f"(peak times counted from each trace's first rise; ring: the 1.5 cycles after the peak; "
                 f"FFT: over the {FFT_WINDOW_S:g} s after it)")
+    rows.append(f"RH first rise - LH first rise: measured {dm * 1e3:+.1f} ms, simulated {ds * 1e3:+.1f} ms "
+                f"(one clock: LH and RH are aligned by one shift)")
     return "\n".join(rows)

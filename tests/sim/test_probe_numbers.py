@@ -1,0 +1,65 @@
+"""Wrong numbers the hostile-user probe found in `validate` / `calibrate` and the
+parameter checks (reports/probe.md, "Left"): each record here is a plausible rig file
+that main compared or fitted without a word, or a parameter it accepted."""
+import numpy as np
+import pytest
+
+from sim_core.cli import main
+from sim_core.validation import Measured, NotComparable, compare
+
+
+@pytest.fixture(scope="module")
+def fast_run():
+    from sim_core import load_scenario, simulate
+
+    return simulate(load_scenario("snap_start").replace(duration_s=1.4, record_interval_s=1e-3), integrator="fast",
+                    step_s=1e-3)
+
+
+def _record(h, rh_delay_s=0.0, t=None, noise_nm=0.0, seed=0):
+    """The run's LH and RH torques as a 1 kHz logger records them, RH ``rh_delay_s`` late."""
+    t = np.arange(0.0, 1.3, 1e-3) if t is None else t
+    rng = np.random.default_rng(seed)
+    lh = np.interp(t, h.t, h.torque("driveshaft_lh")) + rng.normal(0, noise_nm, t.size)
+    rh = np.interp(t - rh_delay_s, h.t, h.torque("driveshaft_rh")) + rng.normal(0, noise_nm, t.size)
+    return t, lh, rh
+
+
+# -- 1: LH and RH share one clock -----------------------------------------------------------------
+def test_a_channel_skewed_against_the_other_is_refused(fast_run):
+    """RH 50 ms late: main aligned each side on its own and reported a perfect match
+    (peak error 0.0 %, RMS 0.0, shifts +0.000 / +0.050 s)."""
+    t, lh, rh = _record(fast_run, rh_delay_s=0.050, noise_nm=5.0)
+    with pytest.raises(NotComparable, match=r"RH torque's first rise comes \+(49|50)\.\d ms from the LH's.*skewed"):
+        compare(fast_run, Measured(t, lh, rh, "skew50.csv"))
+
+
+def test_one_shift_for_both_sides_and_the_residual_timing_shown(fast_run):
+    """RH 2 ms late (under the refusal limit): one shift for both sides, and the 2 ms
+    stays visible as the sides' own-shift residuals and in RH's RMS, not aligned away."""
+    t, lh, rh = _record(fast_run, rh_delay_s=0.002)
+    c = compare(fast_run, Measured(t, lh, rh))
+    assert c.sides["lh"].alignment_shift_s == c.sides["rh"].alignment_shift_s
+    own = {s: c.sides[s].alignment_shift_s + c.sides[s].alignment_residual_s for s in ("lh", "rh")}
+    assert own["rh"] - own["lh"] == pytest.approx(0.002, abs=3e-4)
+    assert c.rh_minus_lh_rise_s[0] - c.rh_minus_lh_rise_s[1] == pytest.approx(0.002, abs=5e-4)
+    t0, lh0, rh0 = _record(fast_run)
+    c0 = compare(fast_run, Measured(t0, lh0, rh0))
+    assert c.sides["rh"].rms_error_nm > 5 * max(c0.sides["rh"].rms_error_nm, 1.0)
+
+
+def test_calibrate_refuses_a_skewed_channel_too(fast_run):
+    from sim_core.calibration import TraceObjective
+
+    t, lh, rh = _record(fast_run, rh_delay_s=0.030)
+    with pytest.raises(NotComparable, match="skewed channel"):
+        TraceObjective(Measured(t, lh, rh, "skew30.csv")).start(fast_run)
+
+
+def test_validate_says_so_in_one_line(fast_run, tmp_path, capsys):
+    t, lh, rh = _record(fast_run, rh_delay_s=0.050)
+    f = tmp_path / "skew.csv"
+    np.savetxt(f, np.column_stack([t, lh, rh]), delimiter=",", header="time_s,lh_nm,rh_nm", comments="")
+    assert main(["validate", str(f), "--integrator", "fast"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "skewed channel" in err and "Traceback" not in err
