@@ -26,7 +26,7 @@ from scipy.optimize import least_squares
 from .history import WFT_SAMPLE_S, History, crest_index, read_trace, transducer_samples, wft_record
 from .params import ParameterError, VehicleModel, to_dict
 from .scenario import Scenario
-from .validation import Measured, check_one_clock, first_rise_s, shared_shift
+from .validation import Measured, check_one_clock, check_one_event, first_rise_s, shared_shift
 
 SIDES = (("lh", "driveshaft_lh"), ("rh", "driveshaft_rh"))
 DIFF_STEP = 2e-3  # relative finite-difference step: well above the integrator's noise floor
@@ -198,6 +198,7 @@ class TraceObjective:
 
     def start(self, h: History) -> None:
         """Initial alignment from the start simulation: first rises, then least RMS (as `validate`)."""
+        check_one_event(h, self.measured)
         check_one_clock(h, self.measured)
         self.rise_simulated_s = first_rise_s(h.t, h.torque("driveshaft_lh") + h.torque("driveshaft_rh"))
         offset = self.rise_measured_s - self.rise_simulated_s

@@ -344,6 +344,44 @@ def first_rise_s(t: np.ndarray, y: np.ndarray) -> float:
     return float(tr[j] + (level - a) / (b - a) * (tr[j + 1] - tr[j])) if b != a else float(tr[j])
 
 
+EVENT_FRACTION = 0.5  # a crest this share of the record's largest, the torque below RISE_FRACTION between: an event
+SIM_EVENT_FRACTION = 0.25  # the simulation's events are counted down to this (a rebound near the line is one)
+
+
+def events(t: np.ndarray, y: np.ndarray, fraction: float = EVENT_FRACTION) -> list[tuple[float, float]]:
+    """(time, value) of each event's crest in a trace (as a 1 kHz transducer records it,
+    low-passed at SMOOTH_HZ): stretches above RISE_FRACTION of the largest crest whose
+    own crest reaches ``fraction`` of it."""
+    from .filters import low_pass
+
+    tr, yr = wft_record(t, y)
+    ys = low_pass(tr, yr, SMOOTH_HZ) if tr.size >= 32 else yr
+    a = np.abs(ys)
+    top = float(a.max())
+    edges = np.diff(np.concatenate([[0], (a >= RISE_FRACTION * top).astype(np.int8), [0]]))
+    out = []
+    for i, j in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+        k = i + int(np.argmax(a[i:j]))
+        if a[k] >= fraction * top:
+            out.append((float(tr[k]), float(ys[k])))
+    return out
+
+
+def check_one_event(h: History, measured: Measured) -> None:
+    """Refuse (``NotComparable``) a record holding more events than the simulated
+    manoeuvre (the snap-start twice): the alignment would take the largest and say
+    nothing of the other."""
+    meas = events(measured.time_s, measured.lh_nm + measured.rh_nm)
+    sim = events(h.t, h.torque(SIDES["lh"]) + h.torque(SIDES["rh"]), SIM_EVENT_FRACTION)
+    if len(meas) > len(sim):
+        crests = ", ".join(f"{v:.0f} N m at {t_:.6g} s" for t_, v in meas[:4])
+        crests += f" and {len(meas) - 4} more" if len(meas) > 4 else ""
+        raise NotComparable(
+            f"{measured.source}: the record holds {len(meas)} events (LH + RH crests {crests}; each at least "
+            f"{EVENT_FRACTION:.0%} of the largest, the torque back under {RISE_FRACTION:.0%} between), the simulated "
+            f"manoeuvre {len(sim)}: which one is to be compared? Cut the record to that one")
+
+
 def check_time_axes(t_sim: np.ndarray, t_meas: np.ndarray, source: str = "measured data") -> None:
     """Refuse, with the reason, a measurement that cannot be compared: time in the
     wrong unit, no overlap with the (aligned) simulation, or too short an overlap to align."""
@@ -481,6 +519,7 @@ def compare(h: History, measured: Measured, max_shift_s: float = MAX_SHIFT_S) ->
     offset = rise_m - rise_s
     t_sim = h.t + offset
     check_time_axes(t_sim, measured.time_s, measured.source)
+    check_one_event(h, measured)
     skew = check_one_clock(h, measured)
     sims = [h.torque(elem) for elem in SIDES.values()]
     meas = [getattr(measured, f"{side}_nm") for side in SIDES]

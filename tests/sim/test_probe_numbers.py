@@ -63,3 +63,25 @@ def test_validate_says_so_in_one_line(fast_run, tmp_path, capsys):
     assert main(["validate", str(f), "--integrator", "fast"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "skewed channel" in err and "Traceback" not in err
+
+
+# -- 2: a record of two events --------------------------------------------------------------------
+@pytest.mark.parametrize("second", [1.0, 1.3, 0.7])
+def test_a_record_of_two_events_is_refused_whichever_is_larger(fast_run, second):
+    """The snap-start twice, 1.3 s apart: main compared the second silently when it was
+    1.3x the first ("peak error -23.07 %", exit 0), and refused equal ones only because
+    LH's peak and the sum's crest happened to fall in different events."""
+    t, lh, rh = _record(fast_run, noise_nm=5.0)
+    m = Measured(np.concatenate([t, t + 1.3]), np.concatenate([lh, second * lh]),
+                 np.concatenate([rh, second * rh]), "twice.csv")
+    with pytest.raises(NotComparable, match=r"the record holds 2 events \(LH \+ RH crests .* at 0\.1\d* s, .* at "
+                                            r"1\.4\d* s.*the simulated manoeuvre 1"):
+        compare(fast_run, m)
+
+
+def test_one_event_with_its_rebound_is_compared(fast_run):
+    """What is not a second event: the snap-start's own ring and lash rebound (under 20 %
+    of the crest after the torque is back near zero), and noise."""
+    t, lh, rh = _record(fast_run, noise_nm=10.0)
+    c = compare(fast_run, Measured(t, lh, rh))
+    assert abs(c.sides["lh"].peak_error_pct) < 1.0
