@@ -90,7 +90,8 @@ def parse_fit_keys(params: VehicleModel, keys: Sequence[str], bounds: Sequence[s
         if isinstance(v, bool) or not isinstance(v, float):
             kind = "a list" if isinstance(v, list) else "a whole number" if isinstance(v, int) else "not a number"
             raise FitError(f"--fit: {key!r} is {kind}; only single real-valued parameters can be fitted")
-        check = _field_check(key)
+        meta = _field_meta(key)
+        check = meta.get("check", "finite")
         if check == "unit":
             lo, hi = 0.0, 1.0
         elif check in ("positive", "nonneg"):
@@ -98,6 +99,8 @@ def parse_fit_keys(params: VehicleModel, keys: Sequence[str], bounds: Sequence[s
         else:
             span = DEFAULT_SPAN * abs(v) if v != 0 else 1.0
             lo, hi = v - span, v + span
+        if "within" in meta:  # the parameter's physical range (a friction coefficient's 0.01 .. 3)
+            lo, hi = max(lo, meta["within"][0]), min(hi, meta["within"][1])
         out[key] = FitKey(key, float(v), lo, hi)
     for text in bounds:
         m = re.fullmatch(r"\s*([^=\s]+)\s*=\s*([^:]+):(.+)", text)
@@ -119,8 +122,8 @@ def parse_fit_keys(params: VehicleModel, keys: Sequence[str], bounds: Sequence[s
     return list(out.values())
 
 
-def _field_check(key: str) -> str:
-    """The validation kind (positive, unit, ...) of a dotted parameter key."""
+def _field_meta(key: str) -> dict:
+    """The validation metadata (check: positive, unit, ...; within) of a dotted parameter key."""
     import dataclasses
     import typing
 
@@ -130,7 +133,7 @@ def _field_check(key: str) -> str:
         hint = typing.get_type_hints(cls)[part]
         cls = next((h for h in typing.get_args(hint) if dataclasses.is_dataclass(h)), hint)
     f = {f.name: f for f in dataclasses.fields(cls)}[parts[-1]]
-    return f.metadata.get("check", "finite")
+    return dict(f.metadata)
 
 
 def apply(params: VehicleModel, keys: Sequence[FitKey], values: Sequence[float]) -> VehicleModel:

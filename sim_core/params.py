@@ -53,6 +53,13 @@ SLIP_TORQUE_LAWS = ("engine_limited", "capacity")
 # Bounds of the validation layer against absurd values that would still simulate "fine":
 MAX_GRADE_DEG = 45.0  # a 100 % grade: beyond it no tyre (mu ~ 1) holds the car, 1000 deg is no road
 MAX_WOHLER_EXPONENT = 30.0  # S-N slopes of metals are 3..15; far above, range^m overflows the damage sums
+# friction coefficients: below 0.01 no clutch or tyre grips (oiled steel ~0.05, a wet clutch
+# ~0.1, a dry facing 0.25..0.6, ice ~0.1, a racing tyre ~1.7): 1e-320 passed as "> 0"
+FRICTION_WITHIN = (0.01, 3.0, "a friction coefficient: oiled steel ~0.05, a dry facing 0.25..0.6, a racing tyre ~1.7")
+
+
+def _friction(doc: str) -> Any:
+    return field(metadata={"check": "positive", "doc": doc, "within": FRICTION_WITHIN})
 
 
 @dataclass(frozen=True)
@@ -92,8 +99,8 @@ class ClutchParams:
     facing_outer_radius_m: float = _positive("")
     facing_inner_radius_m: float = _positive("")
     effective_radius_m: float | None = _positive("overrides the uniform-pressure radius when set")
-    mu_static: float = _positive("static friction coefficient")
-    mu_kinetic: float = _positive("kinetic friction coefficient at zero slip")
+    mu_static: float = _friction("static friction coefficient")
+    mu_kinetic: float = _friction("kinetic friction coefficient at zero slip")
     mu_kinetic_gradient_s_per_m: float = _any("d(mu_k)/d(Vs), Vs = slip speed x radius")
     max_clamp_load_n: float = _positive("diaphragm spring clamp load, fully engaged")
     stick_window_rad_s: float = _positive("Karnopp zero-slip window")
@@ -209,7 +216,7 @@ class TyreRoadParams:
     """Longitudinal tyre-road slip (brush model). Absent = rolling without slip, the
     study's model: the vehicle's mass is then part of the tyre-belt inertia J10."""
 
-    road_mu: float = _positive("peak tyre-road friction coefficient")
+    road_mu: float = _friction("peak tyre-road friction coefficient")
     tread_relaxation_length_m: float = _positive("rolled distance over which the tread force follows the slip")
     cg_height_m: float = _nonneg("centre of gravity above the road, for the load transfer (0 = none)")
     wheelbase_m: float = _positive("")
@@ -274,7 +281,7 @@ class ClutchThermalParams:
     flywheel_to_ambient_w_per_k: float = _nonneg("")
     temperature_points_c: tuple[float, ...] = _any("facing temperatures of the mu_k table, increasing")
     slip_speed_points_m_s: tuple[float, ...] = _nonneg("sliding speeds of the mu_k table, increasing ([0]: mu_k(T))")
-    mu_kinetic_points: tuple[float, ...] = _positive("mu_k at each (temperature, sliding speed), row by row: "
+    mu_kinetic_points: tuple[float, ...] = _friction("mu_k at each (temperature, sliding speed), row by row: "
                                                      "for each temperature its value at every sliding speed")
 
 
@@ -582,17 +589,22 @@ def _convert(hint: Any, value: Any, meta: Mapping[str, Any], key: str, source: s
     if origin is tuple:
         if not isinstance(value, Sequence) or isinstance(value, str) or len(value) == 0:
             raise _bad(source, key, f"expected a non-empty list of numbers, got {short(value)}")
-        return tuple(_number(v, check, f"{key}[{i}]", source) for i, v in enumerate(value))
+        return tuple(_within(meta, _number(v, check, f"{key}[{i}]", source), v, f"{key}[{i}]", source)
+                     for i, v in enumerate(value))
     is_int = hint is int or int in typing.get_args(hint) and float not in typing.get_args(hint)
-    number = _number(value, check, key, source)
-    if "within" in meta:  # physically absurd beyond, though it would still simulate
-        lo, hi, why = meta["within"]
-        if not lo <= number <= hi:
-            raise _bad(source, key, f"must be within {lo:g}..{hi:g} ({why}), got {short(value)}")
+    number = _within(meta, _number(value, check, key, source), value, key, source)
     if is_int:
         if number != int(number):
             raise _bad(source, key, f"expected a whole number, got {short(value)}")
         return int(number)
+    return number
+
+
+def _within(meta: Mapping[str, Any], number: float, value: Any, key: str, source: str) -> float:
+    if "within" in meta:  # physically absurd beyond, though it would still simulate
+        lo, hi, why = meta["within"]
+        if not lo <= number <= hi:
+            raise _bad(source, key, f"must be within {lo:g}..{hi:g} ({why}), got {short(number)}")
     return number
 
 
