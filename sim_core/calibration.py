@@ -26,7 +26,7 @@ from scipy.optimize import least_squares
 from .history import WFT_SAMPLE_S, History, crest_index, read_trace, transducer_samples, wft_record
 from .params import ParameterError, VehicleModel, to_dict
 from .scenario import Scenario
-from .validation import Measured, check_one_clock, check_one_event, first_rise_s, shared_shift
+from .validation import Measured, check_one_clock, check_one_event, first_rise_s, rebased, shared_shift
 
 SIDES = (("lh", "driveshaft_lh"), ("rh", "driveshaft_rh"))
 DIFF_STEP = 2e-3  # relative finite-difference step: well above the integrator's noise floor
@@ -154,6 +154,7 @@ class Extra:
     lower: float
     upper: float
     scale: float
+    clock_s: float = 0.0  # added to show it on the user's clock (the fit runs on the record's re-based one)
 
 
 class TraceObjective:
@@ -166,8 +167,9 @@ class TraceObjective:
     measured times. The samples are those of the record as a 1 kHz transducer takes it
     (``history.wft_record``: a denser DAQ record anti-alias filtered and sampled), from
     PRE_RISE_S before the torque's first rise on, so a record's own clock (a logger's
-    absolute time, a node idling for seconds) does not matter. The time offset between
-    the two is fitted as well, about the first-rise alignment.
+    absolute time, a node idling for seconds) does not matter; its times are counted from
+    its first sample (``validation.rebased``: 10^12 s would round every time to 1.2e-4 s).
+    The time offset between the two is fitted as well, about the first-rise alignment.
     """
 
     PEAK_WEIGHT = 1.0  # on the relative peak error, as on (RMS / peak) of the history
@@ -176,11 +178,13 @@ class TraceObjective:
     SIM_LEAD_S = 1.0  # the scenario's own first rise comes within this of its start
 
     def __init__(self, measured: Measured, max_shift_s: float = 0.2) -> None:
-        self.measured = measured
+        self.measured = measured  # on the user's clock (the plot); the fit runs on self.rebased's
+        self.rebased, self.clock_s = rebased(measured)
         self.max_shift_s = max_shift_s
-        self.rise_measured_s = first_rise_s(measured.time_s, measured.lh_nm + measured.rh_nm)
-        keep = measured.time_s >= self.rise_measured_s - self.PRE_RISE_S
-        t_all = measured.time_s[keep]
+        t_rel = self.rebased.time_s
+        self.rise_measured_s = first_rise_s(t_rel, measured.lh_nm + measured.rh_nm)
+        keep = t_rel >= self.rise_measured_s - self.PRE_RISE_S
+        t_all = t_rel[keep]
         self.meas = {}
         for side, _ in SIDES:
             self.t, self.meas[side] = wft_record(t_all, getattr(measured, f"{side}_nm")[keep])
@@ -201,13 +205,13 @@ class TraceObjective:
 
     def start(self, h: History) -> None:
         """Initial alignment from the start simulation: first rises, then least RMS (as `validate`)."""
-        check_one_event(h, self.measured)
-        check_one_clock(h, self.measured)
+        check_one_event(h, self.rebased, self.clock_s)
+        check_one_clock(h, self.rebased, self.clock_s)
         self.rise_simulated_s = first_rise_s(h.t, h.torque("driveshaft_lh") + h.torque("driveshaft_rh"))
         offset = self.rise_measured_s - self.rise_simulated_s
         s0 = offset + shared_shift(h.t + offset, [h.torque(elem) for _, elem in SIDES], self.t,
                                    [self.meas[side] for side, _ in SIDES], self.max_shift_s)
-        self.extras = (Extra("time_shift_s", s0, s0 - 0.05, s0 + 0.05, 0.01),)
+        self.extras = (Extra("time_shift_s", s0, s0 - 0.05, s0 + 0.05, 0.01, self.clock_s),)
 
     def _read(self, h: History, extra: Sequence[float]) -> list[tuple[str, np.ndarray, tuple[float, float]]]:
         """Per side: the simulation at the measured times and its (peak, ring) reading."""
@@ -445,12 +449,12 @@ def fit(params: VehicleModel, keys: Sequence[FitKey], objective: TraceObjective 
         corr = cov / np.outer(d, d)
     out = [FittedValue(k.key, k.start, float(v), float(s), k.lower, k.upper)
            for k, v, s in zip(keys, values, sigma[:n_par])]
-    out += [FittedValue(e.name, e.start, float(v), float(s), e.lower, e.upper)
-            for e, v, s in zip(extras, extra, sigma[n_par:])]
+    out += [FittedValue(e.name, e.clock_s + e.start, e.clock_s + float(v), float(s), e.clock_s + e.lower,
+                        e.clock_s + e.upper) for e, v, s in zip(extras, extra, sigma[n_par:])]
     return FitResult(params, fitted, tuple(out), corr, cost0, float(res.cost), int(res.nfev), res.message,
                      before, after, objective.metrics(before, [e.start for e in extras]),
-                     objective.metrics(after, extra), tuple(e.start for e in extras), tuple(float(v) for v in extra),
-                     tuple(costs))
+                     objective.metrics(after, extra), tuple(e.clock_s + e.start for e in extras),
+                     tuple(e.clock_s + float(v) for e, v in zip(extras, extra)), tuple(costs))
 
 
 def _check_explained(objective, after: History, extra: Sequence[float]) -> None:
@@ -528,8 +532,9 @@ def table_text(res: FitResult) -> str:
         # a relative sigma only for parameters: an offset near zero makes it meaningless
         pct = f"{100 * v.sigma / abs(v.value):.2f}" if "." in v.key and v.value and math.isfinite(v.sigma) else "-"
         mark = "  (at its bound)" if v.at_bound else ""
-        rows.append(f"{v.key:<40} {v.start:>12.6g} {v.value:>12.6g} {v.sigma:>12.3g} {pct:>7}  "
-                    f"{v.lower:.4g} .. {v.upper:.4g}{mark}")
+        f, fb = (".6g", ".4g") if "." in v.key else (".6f", ".4f")  # a time on the user's clock: to the us
+        rows.append(f"{v.key:<40} {v.start:>12{f}} {v.value:>12{f}} {v.sigma:>12.3g} {pct:>7}  "
+                    f"{v.lower:{fb}} .. {v.upper:{fb}}{mark}")
     rows.append(f"\ncost {res.cost_start:.4g} -> {res.cost_end:.4g} in {res.nfev} evaluations, "
                 f"{len(res.history_of_cost)} simulations with the Jacobian's ({res.message})")
     rows.append("1 sigma: the fit's residual (noise, and what the model leaves unexplained), with its correlation "

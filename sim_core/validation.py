@@ -367,14 +367,14 @@ def events(t: np.ndarray, y: np.ndarray, fraction: float = EVENT_FRACTION) -> li
     return out
 
 
-def check_one_event(h: History, measured: Measured) -> None:
+def check_one_event(h: History, measured: Measured, clock_s: float = 0.0) -> None:
     """Refuse (``NotComparable``) a record holding more events than the simulated
     manoeuvre (the snap-start twice): the alignment would take the largest and say
     nothing of the other."""
     meas = events(measured.time_s, measured.lh_nm + measured.rh_nm)
     sim = events(h.t, h.torque(SIDES["lh"]) + h.torque(SIDES["rh"]), SIM_EVENT_FRACTION)
     if len(meas) > len(sim):
-        crests = ", ".join(f"{v:.0f} N m at {t_:.6g} s" for t_, v in meas[:4])
+        crests = ", ".join(f"{v:.0f} N m at {clock_s + t_:.6g} s" for t_, v in meas[:4])
         crests += f" and {len(meas) - 4} more" if len(meas) > 4 else ""
         raise NotComparable(
             f"{measured.source}: the record holds {len(meas)} events (LH + RH crests {crests}; each at least "
@@ -515,28 +515,37 @@ def compare(h: History, measured: Measured, max_shift_s: float = MAX_SHIFT_S) ->
     The peak-time shift counts each peak from its own first rise; one beyond the fine
     alignment's window, or a best alignment at the window's edge, means the two traces
     are not of the same event, and is refused (``NotComparable``) rather than reported."""
+    measured, clock = rebased(measured)
     rise_m, rise_s = rise_offset_s(h, measured)
     offset = rise_m - rise_s
     t_sim = h.t + offset
-    check_time_axes(t_sim, measured.time_s, measured.source)
-    check_one_event(h, measured)
-    skew = check_one_clock(h, measured)
+    check_time_axes(t_sim + clock, measured.time_s + clock, measured.source)
+    check_one_event(h, measured, clock)
+    skew = check_one_clock(h, measured, clock)
     sims = [h.torque(elem) for elem in SIDES.values()]
     meas = [getattr(measured, f"{side}_nm") for side in SIDES]
     shared = shared_shift(t_sim, sims, measured.time_s, meas, max_shift_s)
     sides = {}
     for (side, elem), y_sim, y_meas in zip(SIDES.items(), sims, meas):
         c = compare_side(t_sim, y_sim, measured.time_s, y_meas, max_shift_s, shift_s=shared)
-        _check_same_event(c, side, measured.source, rise_m, max_shift_s, _step(measured.time_s))
-        sides[side] = dataclasses.replace(c, alignment_shift_s=offset + c.alignment_shift_s)
-    return Comparison(sides, rise_m, rise_s, skew)
+        _check_same_event(c, side, measured.source, clock + rise_m, max_shift_s, _step(measured.time_s))
+        sides[side] = dataclasses.replace(c, alignment_shift_s=clock + offset + c.alignment_shift_s)
+    return Comparison(sides, clock + rise_m, rise_s, skew)
+
+
+def rebased(measured: Measured) -> tuple[Measured, float]:
+    """(the record with its time counted from its first sample, that sample's time): a
+    logger's absolute clock (10^12 s: float64 steps of 1.2e-4 s) would round every time
+    computed on it, and a fitted time shift could not move by less than that."""
+    clock = float(measured.time_s[0])
+    return dataclasses.replace(measured, time_s=measured.time_s - clock), clock
 
 
 SKEW_LIMIT_S = 4e-3  # measured RH - LH first rises this far from the simulation's: a skewed channel
 SKEW_LIMIT_SAMPLES = 3  # (or this many of the record's samples, if coarser)
 
 
-def check_one_clock(h: History, measured: Measured) -> tuple[float, float]:
+def check_one_clock(h: History, measured: Measured, clock_s: float = 0.0) -> tuple[float, float]:
     """(measured, simulated) RH - LH first-rise time; refuse (``NotComparable``) when the
     two differ by more than a model's error moves them.
 
@@ -553,7 +562,7 @@ def check_one_clock(h: History, measured: Measured) -> tuple[float, float]:
     if abs(dm - ds) > limit:
         raise NotComparable(
             f"{measured.source}: the RH torque's first rise comes {dm * 1e3:+.1f} ms from the LH's "
-            f"(at {m[0]:.4f} s), the simulation's {ds * 1e3:+.1f} ms: {abs(dm - ds) * 1e3:.1f} ms apart, "
+            f"(at {clock_s + m[0]:.4f} s), the simulation's {ds * 1e3:+.1f} ms: {abs(dm - ds) * 1e3:.1f} ms apart, "
             f"more than the {limit * 1e3:.0f} ms a model's error moves them; both sides are one clock and one "
             f"event, so one channel is delayed against the other (a skewed channel, or a splice of two runs?): "
             f"not compared")

@@ -118,3 +118,28 @@ def test_the_friction_range_holds_what_cars_have_and_bounds_a_fit():
     car = load_params("measured_car")
     (k,) = parse_fit_keys(car, ["tyre_road.road_mu"])  # start 1.65: default bounds 0.41 .. 6.6 without the range
     assert (k.lower, k.upper) == pytest.approx((car.tyre_road.road_mu / 4, 3.0))
+
+
+# -- 4: a logger's absolute clock ------------------------------------------------------------------
+def test_calibrate_on_a_clock_of_1e12_s_fits_the_time_shift_it_was_not_asked_for():
+    """float64 steps at 10^12 s are 1.2e-4 s: main's fitted time shift could not move by
+    the Jacobian's step, and the fit stopped with "the objective does not change with
+    time_shift_s ... fit fewer keys". The record is re-based on its first sample; the
+    shift is reported on the user's clock."""
+    from sim_core import load_params, load_scenario, simulate
+    from sim_core.calibration import TraceObjective, fit, parse_fit_keys
+
+    k_true, clock, lead = 9450.0, 1e12, 0.012
+    base = load_params()
+    h = simulate(load_scenario("snap_start").replace(duration_s=0.9),
+                 base.replace({"left.halfshaft_stiffness_nm_per_rad": k_true}))
+    t = np.arange(0.0, 0.7, 1e-3)
+    rng = np.random.default_rng(3)
+    lh, rh = (np.interp(t - lead, h.t, h.torque(f"driveshaft_{s}")) + rng.normal(0, 10.0, t.size) for s in ("lh", "rh"))
+    m = Measured(t + clock, lh, rh, "logger.csv")
+    keys = parse_fit_keys(base, ["left.halfshaft_stiffness_nm_per_rad"])
+    res = fit(base, keys, TraceObjective(m), load_scenario("snap_start"))
+    k, shift = res.values
+    assert abs(k.value - k_true) < 3 * k.sigma and k.sigma < 0.02 * k_true
+    assert shift.key == "time_shift_s" and shift.value - clock == pytest.approx(lead, abs=1e-3)
+    assert 0 < shift.sigma < 1e-3
