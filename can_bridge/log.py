@@ -24,6 +24,8 @@ from typing import Iterable
 import can
 import numpy as np
 
+from sim_core.stoprequest import StopRequest
+
 SUFFIXES = (".log", ".asc", ".blf")
 
 
@@ -355,7 +357,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"{args.file}: {d['frames']} frames over {d['duration_s']:.3f} s; per id: {d['frames_per_id']}")
         return 0
     ids = _ids(args.ids)
-    stop = threading.Event()
+    stop = StopRequest()  # set by a signal handler: no lock (sim_core.stoprequest)
     import signal
 
     old = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 
 import can
 
+from sim_core.stoprequest import StopRequest
+
 from .bus import BusOpenError, open_bus
 from .dbc import SIM_NODE, Database, FrameError
 
@@ -244,9 +246,10 @@ def _g(args: argparse.Namespace, name: str, default):
     return default if v is None else v
 
 
-def _stop_on_signals() -> tuple[threading.Event, dict]:
-    """An event set by SIGINT/SIGTERM (main thread only) and the handlers it replaced."""
-    stop = threading.Event()
+def _stop_on_signals() -> tuple[StopRequest, dict]:
+    """A stop request set by SIGINT/SIGTERM (main thread only) and the handlers it replaced
+    (not a threading.Event: a handler must not take a lock, see sim_core.stoprequest)."""
+    stop = StopRequest()
     if threading.current_thread() is not threading.main_thread():
         return stop, {}
     return stop, {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -14,12 +14,12 @@ from __future__ import annotations
 import json
 import math
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from typing import IO, Callable
 
 from ros_driveline.pacing import Deadlines
+from sim_core.stoprequest import StopRequest
 
 from .bridge import CanBridge
 
@@ -57,12 +57,12 @@ class RealTimeSim:
         self.status_out = status_out
         self.clock = clock
         self.stats = RunStats()
-        self.stop_event = threading.Event()
+        self.stop_request = StopRequest()  # set from a signal handler: no lock (sim_core.stoprequest)
         self.last_output = None
         self._t_base = 0.0  # sim time = clock - start - offsets after a restart
 
     def stop(self) -> None:
-        self.stop_event.set()
+        self.stop_request.set()
 
     def run(self, duration_s: float | None = None) -> RunStats:
         from sim_core import SimulationDiverged
@@ -71,13 +71,13 @@ class RealTimeSim:
         out = sim.output()
         t0 = self.clock()
         st.start_monotonic = t0
-        pace = Deadlines(self.tick_s, clock=self.clock, sleep=self.stop_event.wait, rephase=True)
+        pace = Deadlines(self.tick_s, clock=self.clock, sleep=self.stop_request.wait, rephase=True)
         pace.next_s = t0  # the first tick at once
         next_status = t0 + self.status_interval_s if self.status_interval_s else math.inf
         last_status_t, last_tx, last_rx = t0, 0, 0
-        while not self.stop_event.is_set():
+        while not self.stop_request.is_set():
             pace.wait()
-            if self.stop_event.is_set():
+            if self.stop_request.is_set():
                 break
             now = self.clock()
             t = now - t0

@@ -48,6 +48,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from sim_core.stoprequest import StopRequest
+
 from . import diagnostics as D
 from . import parameters as P
 from . import scheduling
@@ -146,7 +148,9 @@ class DrivelineNode(LifecycleNode):
         self._trace = None
         self._failing = False  # on_deactivate answers ERROR: the error transition
         self.worker: Worker | None = None  # the pacing thread (worker.py), made by start()
-        self._finished = threading.Event()  # finalized, or asked to stop: the process ends
+        # finalized, or asked to stop: the process ends. Set from the signal handler while the
+        # main thread waits on it: no lock (a threading.Event can deadlock there: sim_core.stoprequest)
+        self._finished = StopRequest(slice_s=0.05)
         self._pubs: list = []
         self._input_subs: list = []
         self._clock_sub = None

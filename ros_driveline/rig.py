@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sim_core.cli import CommandError, out_dir, to_jsonable
+from sim_core.stoprequest import StopRequest
 
 DEFAULT_HOLD_S = 2.0
 DEFAULT_AFTER_S = 5.0
@@ -151,9 +152,7 @@ def _take_all(sub, handle) -> None:
 def _stop_on_signals():
     """An event that SIGINT and SIGTERM set: a loop that checks it ends between two calls into
     rclpy (a KeyboardInterrupt raised inside one came out as pybind11's RuntimeError)."""
-    import threading
-
-    stop = threading.Event()
+    stop = StopRequest()  # set by a signal handler: no lock (sim_core.stoprequest)
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda signum, frame: stop.set())
     return stop

@@ -403,9 +403,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             raise CommandError(f"{name} must be a positive number, got {value:g}")
     out = args.out or f"out/sweep_{spec.name}"
 
-    import threading
+    from .stoprequest import StopRequest
 
-    stop = threading.Event()
+    stop = StopRequest()  # set by the signal handler: no lock (sim_core.stoprequest)
 
     def on_signal(signum, frame):
         # SIGTERM and Ctrl-C stop the sweep between two waits of the driver (cluster closed,

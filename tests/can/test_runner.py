@@ -28,9 +28,9 @@ class StepClock:
         return self.t
 
     def install(self, rt: RealTimeSim) -> RealTimeSim:
-        clock, event = self, rt.stop_event
+        clock, event = self, rt.stop_request
 
-        class SleepsOnClock:  # the loop sleeps with stop_event.wait(timeout)
+        class SleepsOnClock:  # the loop sleeps with stop_request.wait(timeout)
             def wait(self, timeout: float | None = None) -> bool:
                 clock.t += max(0.0, timeout or 0.0)
                 return event.is_set()
@@ -38,7 +38,7 @@ class StepClock:
             def __getattr__(self, name):
                 return getattr(event, name)
 
-        rt.stop_event = SleepsOnClock()
+        rt.stop_request = SleepsOnClock()
         return rt
 
 
