@@ -16,7 +16,8 @@ import time
 from pathlib import Path
 from typing import Callable
 
-import yaml
+from sim_core.errors import ParameterError
+from sim_core.userfiles import MAX_YAML_BYTES, load_yaml, read_text
 
 # parameters rclpy itself declares or reads on every node
 RCLPY_PARAMETERS = ("use_sim_time", "start_type_description_service")
@@ -56,18 +57,11 @@ def params_file_error(argv: list[str]) -> str | None:
         if not p.is_file():
             return f"--params-file {name}: no such file"
         try:
-            data = yaml.safe_load(p.read_text(encoding="utf-8"))
-        except OSError as exc:
-            return f"--params-file {name}: cannot read it ({exc.strerror or exc})"
-        except UnicodeDecodeError as exc:
-            return f"--params-file {name}: not UTF-8 text ({exc.reason} at byte {exc.start})"
-        except yaml.YAMLError as exc:
-            mark = getattr(exc, "problem_mark", None)
-            where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark is not None else ""
-            problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-            return f"--params-file {name}: malformed YAML{where}: {problem}"
-        except RecursionError:
-            return f"--params-file {name}: malformed YAML: nested too deep"
+            # the project's guarded loader: bounded size and depth, and a key given twice
+            # refused (YAML, and so rcl, would keep the last one silently)
+            data = load_yaml(read_text(p, "ROS parameter file", MAX_YAML_BYTES), name)
+        except ParameterError as exc:
+            return f"--params-file {exc}"  # the message starts with the file's name
         if data is None:
             continue  # an empty file sets nothing; rcl accepts it
         if not isinstance(data, dict):

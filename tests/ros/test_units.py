@@ -178,7 +178,13 @@ def test_params_file_checks(tmp_path):
     assert params_file_error(["x", "--ros-args", "--params-file", str(REPO / "config" / "driveline_params.yaml")]) is None
     assert err("/ns:\n  driveline_node:\n    ros__parameters: {pacing: lockstep}\n") is None  # nested namespace
     assert "no such file" in params_file_error(["x", "--ros-args", "--params-file", str(tmp_path / "nope.yaml")])
-    assert "malformed YAML (line 3, column 1)" in err("a:\n  b: [1\n")
+    assert err("a:\n  b: [1\n").startswith(f"--params-file {tmp_path / 'p.yaml'}:3: not valid YAML")
+    # the guarded loader: an alias bomb, a deep nesting and a key given twice are one line
+    bomb = "a: &a [x, x, x, x, x, x, x, x, x, x]\n" + "".join(
+        f"{c}: &{c} [{', '.join(['*' + p] * 10)}]\n" for p, c in zip("abcdefgh", "bcdefghi"))
+    assert "more than" in err(bomb)
+    assert "nested too deeply" in err("a: " + "[" * 5000 + "]" * 5000 + "\n")
+    assert "duplicate key '/**'" in err("/**:\n  ros__parameters: {a: 1}\n/**:\n  ros__parameters: {b: 2}\n")
     assert "is not a mapping" in err("/**:\n  ros__parameters: 3\n")
     assert "not a node name" in err("/**: 3\n")
     assert "needs a file name" in params_file_error(["x", "--ros-args", "--params-file"])
