@@ -294,7 +294,7 @@ def test_unknown_parameter_is_warned_about(start_node, tmp_path):
 
 @pytest.mark.parametrize("content,expect", [
     (None, "no such file"),
-    ("/**:\n  ros__parameters:\n    publish_rate_hz: [1000.0\n", "malformed YAML (line"),
+    ("/**:\n  ros__parameters:\n    publish_rate_hz: [1000.0\n", "not valid YAML"),
     ("/**:\n  ros__parameters: 5\n", "is not a mapping"),
     ("just a string\n", "expected a mapping"),
 ])
