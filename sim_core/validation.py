@@ -606,8 +606,10 @@ def report_text(c: Comparison) -> str:
         ("this side's own best shift - that [s]", "alignment_residual_s", "{:+.4f}"),
     ]
     for label, key, fmt in fields:
-        rows.append(f"{label:<40} {fmt.format(getattr(c.sides['lh'], key)):>12} "
-                    f"{fmt.format(getattr(c.sides['rh'], key)):>12}")
+        lh, rh = (getattr(c.sides[side], key) for side in ("lh", "rh"))
+        if key == "alignment_residual_s":  # 1e-9 s of parabola is no "-0.0000"
+            lh, rh = round(lh, 4) + 0.0, round(rh, 4) + 0.0
+        rows.append(f"{label:<40} {fmt.format(lh):>12} {fmt.format(rh):>12}")
     dm, ds = c.rh_minus_lh_rise_s
     rows.append(f"(peak times counted from each trace's first rise; ring: the 1.5 cycles after the peak; "
                 f"FFT: over the {FFT_WINDOW_S:g} s after it)")
