@@ -26,7 +26,8 @@ from scipy.optimize import least_squares
 from .history import WFT_SAMPLE_S, History, crest_index, read_trace, transducer_samples, wft_record
 from .params import ParameterError, VehicleModel, to_dict
 from .scenario import Scenario
-from .validation import Measured, check_one_clock, check_one_event, first_rise_s, rebased, shared_shift
+from .validation import (Measured, check_one_clock, check_one_event, first_rise_s, rebased, shared_shift,
+                         transducer_record)
 
 SIDES = (("lh", "driveshaft_lh"), ("rh", "driveshaft_rh"))
 DIFF_STEP = 2e-3  # relative finite-difference step: well above the integrator's noise floor
@@ -205,8 +206,9 @@ class TraceObjective:
 
     def start(self, h: History) -> None:
         """Initial alignment from the start simulation: first rises, then least RMS (as `validate`)."""
-        check_one_event(h, self.rebased, self.clock_s)
-        check_one_clock(h, self.rebased, self.clock_s)
+        rec = transducer_record(self.rebased)
+        check_one_event(h, rec, self.clock_s)
+        check_one_clock(h, rec, self.clock_s)
         self.rise_simulated_s = first_rise_s(h.t, h.torque("driveshaft_lh") + h.torque("driveshaft_rh"))
         offset = self.rise_measured_s - self.rise_simulated_s
         s0 = offset + shared_shift(h.t + offset, [h.torque(elem) for _, elem in SIDES], self.t,

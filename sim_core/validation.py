@@ -516,12 +516,13 @@ def compare(h: History, measured: Measured, max_shift_s: float = MAX_SHIFT_S) ->
     alignment's window, or a best alignment at the window's edge, means the two traces
     are not of the same event, and is refused (``NotComparable``) rather than reported."""
     measured, clock = rebased(measured)
-    rise_m, rise_s = rise_offset_s(h, measured)
+    rec = transducer_record(measured)
+    rise_m, rise_s = rise_offset_s(h, rec)
     offset = rise_m - rise_s
     t_sim = h.t + offset
     check_time_axes(t_sim + clock, measured.time_s + clock, measured.source)
-    check_one_event(h, measured, clock)
-    skew = check_one_clock(h, measured, clock)
+    check_one_event(h, rec, clock)
+    skew = check_one_clock(h, rec, clock)
     sims = [h.torque(elem) for elem in SIDES.values()]
     meas = [getattr(measured, f"{side}_nm") for side in SIDES]
     shared = shared_shift(t_sim, sims, measured.time_s, meas, max_shift_s)
@@ -539,6 +540,13 @@ def rebased(measured: Measured) -> tuple[Measured, float]:
     computed on it, and a fitted time shift could not move by less than that."""
     clock = float(measured.time_s[0])
     return dataclasses.replace(measured, time_s=measured.time_s - clock), clock
+
+
+def transducer_record(measured: Measured) -> Measured:
+    """The record as a 1 kHz transducer takes it (``history.wft_record``, each side): what
+    the first rises and the event count read, a dense DAQ record filtered once for all."""
+    t, lh = wft_record(measured.time_s, measured.lh_nm)
+    return dataclasses.replace(measured, time_s=t, lh_nm=lh, rh_nm=wft_record(measured.time_s, measured.rh_nm)[1])
 
 
 SKEW_LIMIT_S = 4e-3  # measured RH - LH first rises this far from the simulation's: a skewed channel
