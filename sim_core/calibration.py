@@ -100,7 +100,7 @@ def parse_fit_keys(params: VehicleModel, keys: Sequence[str], bounds: Sequence[s
         else:
             span = DEFAULT_SPAN * abs(v) if v != 0 else 1.0
             lo, hi = v - span, v + span
-        if "within" in meta:  # the parameter's physical range (a friction coefficient's 0.01 .. 3)
+        if "within" in meta:  # the parameter's physical range (a friction coefficient's 0.01 .. 100)
             lo, hi = max(lo, meta["within"][0]), min(hi, meta["within"][1])
         out[key] = FitKey(key, float(v), lo, hi)
     for text in bounds:

@@ -54,8 +54,10 @@ SLIP_TORQUE_LAWS = ("engine_limited", "capacity")
 MAX_GRADE_DEG = 45.0  # a 100 % grade: beyond it no tyre (mu ~ 1) holds the car, 1000 deg is no road
 MAX_WOHLER_EXPONENT = 30.0  # S-N slopes of metals are 3..15; far above, range^m overflows the damage sums
 # friction coefficients: below 0.01 no clutch or tyre grips (oiled steel ~0.05, a wet clutch
-# ~0.1, a dry facing 0.25..0.6, ice ~0.1, a racing tyre ~1.7): 1e-320 passed as "> 0"
-FRICTION_WITHIN = (0.01, 3.0, "a friction coefficient: oiled steel ~0.05, a dry facing 0.25..0.6, a racing tyre ~1.7")
+# ~0.1, a dry facing 0.25..0.6, ice ~0.1, a racing tyre ~1.7): 1e-320 passed as "> 0". The
+# upper end only keeps out the absurd: mu = 5 is the tests' never-sliding tyre, a limit case
+FRICTION_WITHIN = (0.01, 100.0, "a friction coefficient: oiled steel ~0.05, a dry facing 0.25..0.6, a racing "
+                                "tyre ~1.7")
 
 
 def _friction(doc: str) -> Any:

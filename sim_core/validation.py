@@ -516,11 +516,11 @@ def compare(h: History, measured: Measured, max_shift_s: float = MAX_SHIFT_S) ->
     alignment's window, or a best alignment at the window's edge, means the two traces
     are not of the same event, and is refused (``NotComparable``) rather than reported."""
     measured, clock = rebased(measured)
-    rec = transducer_record(measured)
-    rise_m, rise_s = rise_offset_s(h, rec)
+    rise_m, rise_s = rise_offset_s(h, measured)
     offset = rise_m - rise_s
     t_sim = h.t + offset
     check_time_axes(t_sim + clock, measured.time_s + clock, measured.source)
+    rec = transducer_record(measured)
     check_one_event(h, rec, clock)
     skew = check_one_clock(h, rec, clock)
     sims = [h.torque(elem) for elem in SIDES.values()]

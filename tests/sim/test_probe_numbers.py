@@ -88,7 +88,7 @@ def test_one_event_with_its_rebound_is_compared(fast_run):
 
 
 # -- 3: friction coefficients have a physical range ----------------------------------------------
-@pytest.mark.parametrize("override", ["clutch.mu_kinetic=1e-320", "clutch.mu_static=0.001", "clutch.mu_static=50",
+@pytest.mark.parametrize("override", ["clutch.mu_kinetic=1e-320", "clutch.mu_static=0.001", "clutch.mu_static=1e6",
                                       "tyre_road.road_mu=1e-9"])
 def test_a_friction_coefficient_outside_its_physical_range_is_refused(capsys, override):
     """main checked only > 0: mu_k = 1e-320 simulated a clutch without friction."""
@@ -98,7 +98,7 @@ def test_a_friction_coefficient_outside_its_physical_range_is_refused(capsys, ov
     key, value = override.split("=")
     assert rc == 2 and cap.out == ""
     line = cap.err.strip()
-    assert len(line.splitlines()) == 1 and f"--set {key}=" in line and "must be within 0.01..3" in line
+    assert len(line.splitlines()) == 1 and f"--set {key}=" in line and "must be within 0.01..100" in line
     assert line.endswith(f"got {value}") or line.endswith(f"got {float(value)!r}")
 
 
@@ -108,16 +108,16 @@ def test_the_friction_range_holds_what_cars_have_and_bounds_a_fit():
     from sim_core.params import ParameterError
 
     p = load_params()
-    for mu in (0.05, 0.1, 0.6):  # oiled, wet, sintered
+    for mu in (0.05, 0.1, 0.6, 5.0):  # oiled, wet, sintered; a never-sliding limit case
         assert p.replace({"clutch.mu_kinetic": mu, "clutch.mu_static": mu}).clutch.mu_kinetic == mu
     from sim_core.thermal import reference_section, with_thermal
 
     n = len(reference_section()["mu_kinetic_points"])
-    with pytest.raises(ParameterError, match=r"mu_kinetic_points\[1\]: must be within 0.01..3.*got 1e-30"):
+    with pytest.raises(ParameterError, match=r"mu_kinetic_points\[1\]: must be within 0.01..100.*got 1e-30"):
         with_thermal(p, mu_kinetic_points=[0.3, 1e-30] + [0.3] * (n - 2))
     car = load_params("measured_car")
-    (k,) = parse_fit_keys(car, ["tyre_road.road_mu"])  # start 1.65: default bounds 0.41 .. 6.6 without the range
-    assert (k.lower, k.upper) == pytest.approx((car.tyre_road.road_mu / 4, 3.0))
+    (k,) = parse_fit_keys(car.replace({"tyre_road.road_mu": 0.02}), ["tyre_road.road_mu"])  # start / 4 = 0.005
+    assert (k.lower, k.upper) == pytest.approx((0.01, 0.08))
 
 
 # -- 4: a logger's absolute clock ------------------------------------------------------------------
