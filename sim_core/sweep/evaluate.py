@@ -28,8 +28,10 @@ SERIES_OUTPUTS = ("ring_frequency_hz", "fft_peak_hz", "durability")  # read off 
 
 def needs_history(outputs: Sequence[str]) -> bool:
     """Whether any output is read off the recorded time series (the rest come from the
-    simulator's peak table, lock-up bookkeeping and the first and last record rows)."""
-    return any(o.partition(".")[0] in SERIES_OUTPUTS for o in outputs)
+    simulator's peak table, lock-up bookkeeping and the first and last record rows; a
+    clutch body's peak temperature is the largest recorded value, not the end's)."""
+    return any(o.partition(".")[0] in SERIES_OUTPUTS or (o.startswith("clutch_temperatures_c.") and
+                                                           o.endswith(".peak_c")) for o in outputs)
 
 
 def collect_outputs(h, names: Sequence[str]) -> dict[str, float]:
@@ -277,6 +279,7 @@ def warm_up(job: Job) -> dict[str, Any]:
         t0 = time.perf_counter()
         evaluate_ishigami([{"x1": 0.1, "x2": 0.2, "x3": 0.3}] * 1000)
         variant_s = (time.perf_counter() - t0) / 1000
+        variant_cpu_s = variant_s
     else:
         from ..batch import simulate
         from ..params import load_params
@@ -293,8 +296,8 @@ def warm_up(job: Job) -> dict[str, Any]:
         base = [Case(-1, job.base_params, job.scenario)]
         if job.integrator != "rk4":  # a fast run is short: the first one's set-up would skew the chunk size
             run_variants(base, job.outputs, job.integrator)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         run_variants(base, job.outputs, job.integrator)
-        variant_s = time.perf_counter() - t0
+        variant_s, variant_cpu_s = time.perf_counter() - t0, time.process_time() - c0
     return {"version": sim_core.__version__, "code": sources_sha256(),
-            "variant_s": variant_s}
+            "variant_s": variant_s, "variant_cpu_s": variant_cpu_s}

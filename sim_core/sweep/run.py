@@ -134,7 +134,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
                 return SweepOutcome(spec, out_dir, design.size, kept, 0, (), time.perf_counter() - t_start, 0.0,
                                     0, scheduler or "local", 0, damaged_parts=tuple(store.damaged))
             with dask_client(scheduler, workers, connect_timeout_s, stop) as client:
-                versions, variant_s = _preflight(client, job, stop)
+                versions, variant_s, variant_cpu_s = _preflight(client, job, stop)
                 n_workers = max(1, len(versions))
                 need = need.with_time(len(todo), variant_s, n_workers)
                 need.refuse_if_too_long(max_hours)
@@ -142,7 +142,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
                     print(f"sweep {spec.name}: {len(todo)} variants to run on {n_workers} worker"
                           f"{'s' if n_workers != 1 else ''}; estimated {need.text()}", file=sys.stderr, flush=True)
                 store.begin()
-                cs = chunk_size or auto_chunk_size(spec, len(todo), n_workers, variant_s)
+                cs = chunk_size or auto_chunk_size(spec, len(todo), n_workers, variant_cpu_s)
                 t_run = time.perf_counter()
                 ran, failed = _submit_and_store(client, store, job, design, todo, cs, spec, kept, progress, stop,
                                                 window=IN_FLIGHT_PER_WORKER * n_workers)
@@ -254,9 +254,10 @@ def auto_chunk_size(spec: SweepSpec, n_todo: int, n_workers: int, variant_s: flo
     load balances), at most CHUNK_CAP. An RK4 driveline sweep takes whole lock-step blocks
     (sim_core.vector.NV variants in one compiled call) once there are enough variants
     to give every worker one; a fast or auto one about TASK_S of work a task (from
-    ``variant_s``, a variant timed on a worker): a 5 s snap-start takes ~15 ms with fast,
-    and tasks of 8 left the driver's per-task work (Dask, one Parquet part each) on a
-    par with the simulation."""
+    ``variant_s``, the CPU seconds of a variant timed on a worker: on a loaded worker its
+    wall time gave tasks of 7-13 variants instead of ~30): a 5 s snap-start takes ~15 ms
+    with fast, and tasks of 8 left the driver's per-task work (Dask, one Parquet part each)
+    on a par with the simulation."""
     quarter = math.ceil(n_todo / (4 * n_workers))
     cs = max(1, min(CHUNK_CAP.get(spec.model, 8), quarter))
     if spec.model == "driveline" and spec.integrator == "rk4":
@@ -362,9 +363,10 @@ def _submit_and_store(client, store: SweepStore, job: Job, design: Design, todo:
     return ran, failed
 
 
-def _preflight(client, job: Job, stop: threading.Event) -> tuple[dict[str, str], float]:
+def _preflight(client, job: Job, stop: threading.Event) -> tuple[dict[str, str], float, float]:
     """Every worker can import sim_core, runs the driver's code (the same sources) and has
-    its compiled kernel loaded; (worker versions, seconds a variant takes on the slowest).
+    its compiled kernel loaded; (worker versions, seconds a variant takes on the slowest,
+    CPU seconds it takes on the slowest).
     One task per worker, waited for in short steps (a first compile takes minutes: Ctrl-C
     must still end it)."""
     from distributed import wait
@@ -394,7 +396,8 @@ def _preflight(client, job: Job, stop: threading.Event) -> tuple[dict[str, str],
                              f"{reports[w]['code'][:12]} vs {mine[:12]}; version {reports[w]['version']}): its "
                              f"rows would not match; install the same ros-driveline on every worker")
     versions = {str(k): str(r["version"]) for k, r in reports.items()}
-    return versions, max(r["variant_s"] for r in reports.values())
+    return (versions, max(r["variant_s"] for r in reports.values()),
+            max(r["variant_cpu_s"] for r in reports.values()))
 
 
 @contextlib.contextmanager

@@ -41,6 +41,21 @@ def test_outputs_without_a_time_series_are_the_same_without_recording(integrator
         assert all(_same(a[k], b[k]) for k in END_OUTPUTS), {k: (a[k], b[k]) for k in END_OUTPUTS if not _same(a[k], b[k])}
 
 
+def test_a_clutch_body_peak_temperature_is_the_recorded_peak_not_the_end_value():
+    """peak_c is read off the recorded series (with only the two end rows it came out as the
+    larger of the start and end values: 101.1 against 102.8 C in a 2 s snap-start)."""
+    from sim_core.thermal import temperatures, with_thermal
+
+    q = with_thermal(load_params(), facing_initial_c=100.0)
+    sc = load_scenario("snap_start").replace(duration_s=0.8, record_interval_s=1e-3)
+    want = temperatures(simulate(sc, q))["facing"]
+    assert want["peak_c"] > want["final_c"]  # the facing cools after lock-up: the case that tells
+    (row,) = run_variants([Case(0, q, sc)], ["clutch_temperatures_c.facing.peak_c",
+                                             "clutch_temperatures_c.facing.final_c"], "rk4")
+    assert row["clutch_temperatures_c.facing.peak_c"] == want["peak_c"]
+    assert row["clutch_temperatures_c.facing.final_c"] == want["final_c"]
+
+
 def test_auto_runs_rk4_where_fast_gives_up_or_the_clutch_re_slips():
     p = load_params()
     sc = load_scenario("snap_start").replace(duration_s=1.2)
