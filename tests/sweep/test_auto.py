@@ -153,3 +153,23 @@ def test_study_auto_names_the_integrator_of_each_row():
     assert [r.peak_nm for r in slip.results] == [r.peak_nm for r in ref.results]
     assert "integrator auto: 0 rows fast (0.5 ms), 3 rk4" in table_text(slip)
     assert {row["integrator"] for row in fast.as_dict()["rows"]} == {"fast"}
+
+
+def test_fast_chunks_hold_about_half_a_second_of_a_worker_cpu():
+    """auto/fast tasks: TASK_S of the warm-up variant's CPU seconds (its wall time, stretched by
+    other jobs on a shared core, made tasks 2-3 x too small), within a quarter of each worker's
+    share and FAST_CHUNK_CAP; rk4 keeps whole lock-step blocks."""
+    import dataclasses
+
+    from sim_core.sweep.evaluate import warm_up
+    from sim_core.sweep.run import FAST_CHUNK_CAP, TASK_S, auto_chunk_size
+    from sim_core.vector import NV
+
+    spec = load_spec(ROOT / "examples" / "sweep_clutch_spread.yaml")
+    assert spec.integrator == "auto"
+    report = warm_up(Job(spec.model, spec.outputs, spec.integrator, spec.base_params(), spec.load_scenario()))
+    assert 0 < report["variant_cpu_s"] < 1.0 and report["variant_s"] > 0
+    assert auto_chunk_size(spec, 10_240, 2, 0.0125) == round(TASK_S / 0.0125)
+    assert auto_chunk_size(spec, 10_240, 2, 1e-4) == FAST_CHUNK_CAP
+    assert auto_chunk_size(spec, 100, 2, 1e-4) == 13  # four tasks per worker at least
+    assert auto_chunk_size(dataclasses.replace(spec, integrator="rk4"), 10_240, 2, 0.0125) == NV
