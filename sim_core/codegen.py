@@ -384,7 +384,8 @@ TEMPLATES = {
     "fast": ("implicit.py", (
         "MAX_NEWTON", "E_TOL", "DEFAULT_THETA", "DEFAULT_ATOL_NM", "DEFAULT_RTOL", "ST_SUBSTEPS", "ST_NEWTON",
         "ST_REJECTED", "ST_FAILED", "N_STATS", "FAIL_NEWTON", "FAIL_BUDGET", "_net_engine_side", "_slopes", "_solve_step", "_clamp_at", "H_A1", "H_A2", "H_H1",
-        "H_H2", "H_VALID", "H_NEXT", "H_SLOPES", "H_SLOPE_AGE", "H_SLOPE_STUCK", "N_HIST", "SLOPE_EVERY", "H_MIN_S",
+        "H_H2", "H_VALID", "H_NEXT", "H_SLOPES", "H_SLOPE_AGE", "H_SLOPE_STUCK", "H_HOLD", "H_HOLD_OK", "N_HIST", "SLOPE_EVERY", "H_MIN_S",
+        "H_HOLD_MIN_S",
         "MAX_ATTEMPTS", "MAX_TINY",
         "_predict_all", "_error_ratio", "_macro_step", "advance_fast")),
     "block": ("vector.py", ("_at", "_lookup", "_peak", "_record_b", "advance_b")),

@@ -233,9 +233,18 @@ H_NEXT = H_VALID + 1  # sub-step size the error control suggests next [s] (0 = t
 H_SLOPES = H_NEXT + 1  # Newton slopes of the externals (see _slopes) [3] ...
 H_SLOPE_AGE = H_SLOPES + 3  # ... macro steps since they were taken (-1 = never)
 H_SLOPE_STUCK = H_SLOPE_AGE + 1  # ... and the clutch state they were taken in
-N_HIST = H_SLOPE_STUCK + 1
+H_HOLD = H_SLOPE_STUCK + 1  # holding torque of a stuck clutch over the last sub-step [N m] ...
+H_HOLD_OK = H_HOLD + 1  # ... 1 if that sub-step ended stuck (else H_HOLD means nothing)
+N_HIST = H_HOLD_OK + 1
 SLOPE_EVERY = 16  # macro steps between fresh slopes (a stale slope only costs Newton passes)
 H_MIN_S = 2e-6  # smallest sub-step [s]
+# A stuck clutch breaks loose where its holding torque reaches the static capacity, and a
+# sub-step sees only that torque's mean over the sub-step: a sharp rise (a lash zone closing
+# behind the plate) can cross the capacity and fall back inside one 0.5 ms sub-step that the
+# half-shaft error control accepts. So a stuck sub-step may move the holding torque towards
+# the capacity by at most the margin left (|T1| + |T1 - T0| <= capacity), down to sub-steps
+# of H_HOLD_MIN_S, the RK4 reference's step: a breakaway is found to that time, as RK4 does.
+H_HOLD_MIN_S = 1e-5
 # tries of a sub-step (accepted or not) in one macro step before it counts as unsolvable:
 # far more than landing at the smallest sub-step with every try rejected once needs
 MAX_ATTEMPTS = 20000
@@ -246,7 +255,7 @@ MAX_TINY = 200
 
 def new_hist(n_dof: int) -> np.ndarray:
     """The error-control state of a fresh run (H_* above for a driveline of n_dof inertias)."""
-    hist = np.zeros(2 * n_dof + 9)
+    hist = np.zeros(2 * n_dof + 11)
     hist[2 * n_dof + 6] = -1.0  # H_SLOPE_AGE: never
     return hist
 
@@ -333,6 +342,35 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
             v1[i] = x[X_W + i] + hs_try * pred[i]
         now_stuck = stuck
         status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
+        if stuck and status != 1 and hs_try > H_HOLD_MIN_S:
+            # the holding torque against the capacity (H_HOLD_MIN_S above): breakaway, or
+            # heading for it faster than the margin allows, inside a long sub-step: shorter
+            cap_s = p[P_CLUTCH_FACES_X_RADIUS_M] * p[P_CLUTCH_MU_STATIC] * Fm
+            rise = abs(t_cl - hist[H_HOLD])
+            if hist[H_HOLD_OK] > 0.5 and abs(t_cl) + rise > cap_s:
+                hs = max(hs_try * min(max(0.45 * (cap_s - abs(hist[H_HOLD])) / max(rise, 1e-9), 0.1), 0.9), H_HOLD_MIN_S)
+                stats[ST_REJECTED] += 1.0
+                continue
+            if status == 2 and hist[H_HOLD_OK] < 0.5:  # no torque to go by: halve the sub-step
+                hs = max(0.5 * hs_try, H_HOLD_MIN_S)
+                stats[ST_REJECTED] += 1.0
+                continue
+        if status == 1 and not stuck and hs_try <= H_MIN_S and hist[H_VALID] >= 1.0:
+            # the last resort before giving up: a slip about to cross zero inside the smallest
+            # sub-step, where Newton cannot settle the sign of the clutch torque (the capacity
+            # law's torque jumps there): lock up if the capacity holds, else slip on reversed
+            slip0 = x[X_W + ENGINE] - x[X_W + PLATE]
+            closing = hist[H_A1 + ENGINE] - hist[H_A1 + PLATE]
+            if slip0 * closing < 0.0 and abs(slip0) <= 4.0 * hs_try * abs(closing):
+                for i in range(N_DOF):
+                    v1[i] = x[X_W + i]
+                status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, True, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
+                now_stuck = status == 0
+                if status == 2:
+                    for i in range(N_DOF):
+                        v1[i] = x[X_W + i]
+                    status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, False, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin,
+                                               1.0 if t_cl > 0.0 else -1.0)
         if status == 2:  # breakaway: slip from here, in the direction the torque pushes
             now_stuck = False
             for i in range(N_DOF):
@@ -384,6 +422,8 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
         t += hs_try
         F = _clamp_at(F0, target, rate, t)
         stuck = now_stuck
+        hist[H_HOLD] = t_cl
+        hist[H_HOLD_OK] = 1.0 if stuck else 0.0
         aux[A_CLUTCH] = t_cl
         aux[A_STUCK] = 1.0 if stuck else 0.0
         bookkeeping(z, peaks, elem_t, aux, t0 + t)
