@@ -342,13 +342,15 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
             v1[i] = x[X_W + i] + hs_try * pred[i]
         now_stuck = stuck
         status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
-        if stuck and status != 1 and hs_try > H_HOLD_MIN_S:
+        if stuck and status != 1 and hs_try > 1.1 * H_HOLD_MIN_S:
             # the holding torque against the capacity (H_HOLD_MIN_S above): breakaway, or
             # heading for it faster than the margin allows, inside a long sub-step: shorter
+            # (a landing on the macro grid stretches a sub-step by up to 1.1: none is retried
+            # once at H_HOLD_MIN_S, so the loop ends)
             cap_s = p[P_CLUTCH_FACES_X_RADIUS_M] * p[P_CLUTCH_MU_STATIC] * Fm
             rise = abs(t_cl - hist[H_HOLD])
             if hist[H_HOLD_OK] > 0.5 and abs(t_cl) + rise > cap_s:
-                hs = max(hs_try * min(max(0.45 * (cap_s - abs(hist[H_HOLD])) / max(rise, 1e-9), 0.1), 0.9), H_HOLD_MIN_S)
+                hs = max(hs_try * min(max(0.45 * (cap_s - abs(hist[H_HOLD])) / max(rise, 1e-9), 0.1), 0.5), H_HOLD_MIN_S)
                 stats[ST_REJECTED] += 1.0
                 continue
             if status == 2 and hist[H_HOLD_OK] < 0.5:  # no torque to go by: halve the sub-step
