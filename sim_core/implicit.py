@@ -15,7 +15,9 @@ thousands of times in a snap-start. This step is built for that structure:
   fraction of the step its lash zone is in contact;
 * engine (with its governors), the clutch law and road loads at the step's midpoint;
 * a stuck clutch as one body J1 + J2 whose internal torque must stay within the static
-  capacity (breakaway otherwise); a lock-up when the slip would change sign in a step;
+  capacity (breakaway otherwise; sub-steps shorten while that torque heads for the
+  capacity, so a breakaway is found to 10 us); a lock-up when the slip would change sign
+  in a step;
 * the end speeds solved by Newton's method on the tree-structured driveline (chain
   J2..J7, two wheel branches): the linear system is eliminated from the leaves to the
   differential in O(n), no matrix is formed.
