@@ -549,8 +549,7 @@ class Implicit(Scalar):
         order, parent, via, root = tree(d)
         tables = self.tables()
         own = self.own()
-        L = [f"ORDER = {order!r}", f"PARENT = {parent!r}", f"VIA = {via!r}", f"ROOT = {root!r}  # {d.inertia_names[root]}",
-             f"N_TREE = {len(order)}", f"N_OWN = {len(own)}", ""]
+        L = [f"N_OWN = {len(own)}", ""]
         # the coupling laws' Newton functions, inlined by numba into the unrolled couplings_*:
         # LLVM alone leaves one call per coupling (each law too big to inline at 11 call sites)
         used = sorted({getattr(e.coupling_law, k) for e in self.cs for k in ("start", "force", "linear")})

@@ -100,7 +100,8 @@ def _slopes(x, h, throttle, clamp_n, stuck, p, slopes):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, slip_dir=0.0):
+def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats,
+                own_work, own_lin, slip_dir=0.0):
     """Newton iteration for one step. Returns (status, clutch torque).
 
     status 0: converged (xn holds the new state with energies booked, elem_t the element
