@@ -351,6 +351,19 @@ def lash_start(d0, k, c, bl):
 
 @jit
 def lash_force(d0, d1, pre, k, c, bl):
+    r0 = lash_region(d0, bl)
+    if r0 == lash_region(d1, bl):  # one piece all the step (most steps): lash_force_any's numbers, short
+        if r0 == 1:
+            return 0.0, 0.0, (c if bl <= 0.0 else c * 0.0), True
+        dm = 0.5 * (d0 + d1)
+        return k * (dm - bl if r0 == 2 else dm + bl), 0.5 * k, c, True
+    return lash_force_any(d0, d1, k, c, bl)
+
+
+@jit
+def lash_force_any(d0, d1, k, c, bl):
+    """lash_force of any step, also one that crosses a piece boundary: a call, not inlined
+    (the fast integrator inlines lash_force at every coupling; only its short case there)."""
     fel, kel = lash_secant(d0, d1, k, bl)
     linear = not (bl > 0.0 and lash_region(d0, bl) != lash_region(d1, bl))
     return fel, kel, c * contact_fraction(d0, d1, bl), linear
@@ -418,6 +431,12 @@ def table_force(d0, d1, pre, c, p, o, n, k_stop):
     kseg0, lo0, hi0, t_d0 = pre
     if lo0 <= d1 <= hi0:  # still on the start piece: the secant is the mean torque
         return t_d0 + 0.5 * kseg0 * (d1 - d0), 0.5 * kseg0, c, True
+    return table_force_off(d0, d1, c, p, o, n, k_stop)
+
+
+@jit
+def table_force_off(d0, d1, c, p, o, n, k_stop):
+    """table_force of a step that leaves its start piece; called, not inlined."""
     s0, k0 = table_segment(d0, p, o, n, k_stop)
     s1, _ = table_segment(d1, p, o, n, k_stop)
     if s0 == s1:
