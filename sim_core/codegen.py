@@ -652,17 +652,18 @@ class Implicit(Scalar):
         # the one-pass linear update: end torques and damper work if every coupling stays on its piece
         L += ["", "", JIT_INLINE, "def couplings_linear(v1, d0, nu0, pre, h, theta, p, elem_t, own_lin):",
               '    """(every coupling still on its start piece at v1, the damper work); the end torques into elem_t."""',
-              *tables, "    damp_work = 0.0", "    ok = True"]
+              *tables, "    damp_work = 0.0"]
         for i, e in enumerate(self.cs):
             L += self.ratio(e)
             L += [f"    nu1 = {self.nu1(e)}  # {e.name}",
                   f"    d1 = d0[{i}] + 0.5 * h * (nu0[{i}] + nu1)",
                   f"    lin, te, c = {INLINE_PREFIX}{e.coupling_law.linear}(d0[{i}], d1, nu1, pre[{i}], {self.law_args(e)})",
                   f"    elem_t[{i}] = te",
+                  "    if not lin:  # off its piece: the update is not taken (elem_t, own_lin unused)",
+                  "        return False, 0.0",
                   (f"    own_lin[{own[e.name]}] = " if e.own_loss else "    damp_work += ")
-                  + f"c * (theta * nu1 + (1.0 - theta) * nu0[{i}]) * 0.5 * (nu0[{i}] + nu1)",
-                  "    ok = ok and lin"]
-        L.append("    return ok, damp_work")
+                  + f"c * (theta * nu1 + (1.0 - theta) * nu0[{i}]) * 0.5 * (nu0[{i}] + nu1)"]
+        L.append("    return True, damp_work")
         # the end torques by the coupling laws (the RK4 kernel's definition)
         L += ["", "", JIT_INLINE, "def couplings_end(v1, d0, nu0, h, p, elem_t):", *tables]
         for i, e in enumerate(self.cs):

@@ -333,9 +333,11 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
         for i in range(N_DOF):  # Newton's first guess: the extrapolated acceleration
             v1[i] = x[X_W + i] + hs_try * pred[i]
         now_stuck = stuck
-        status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
+        # the three calls below pass the same argument types (stuck a run-time bool, slip_dir a
+        # float): one compiled _solve_step, not one per constant (compile time)
+        status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
         if status == 2:  # breakaway: slip from here, in the direction the torque pushes
-            now_stuck = False
+            now_stuck = not stuck  # False (only a stuck step breaks away); not a constant (above)
             for i in range(N_DOF):
                 v1[i] = x[X_W + i]
             status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin,
@@ -348,7 +350,7 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
                 # capacity holds them together; else xn keeps the slip, now reversed
                 for i in range(N_DOF):
                     v1[i] = xn[X_W + i]
-                st2, t2 = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, True, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
+                st2, t2 = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, not now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
                 if st2 == 0:
                     now_stuck = True
                     t_cl = t2
