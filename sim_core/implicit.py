@@ -103,7 +103,8 @@ def _slopes(x, h, throttle, clamp_n, stuck, p, slopes):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, slip_dir=0.0):
+def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats,
+                own_work, own_lin, slip_dir=0.0):
     """Newton iteration for one step. Returns (status, clutch torque).
 
     status 0: converged (xn holds the new state with energies booked, elem_t the element
@@ -343,7 +344,9 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
         for i in range(N_DOF):  # Newton's first guess: the extrapolated acceleration
             v1[i] = x[X_W + i] + hs_try * pred[i]
         now_stuck = stuck
-        status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
+        # the calls of _solve_step below pass the same argument types (stuck a run-time bool, slip_dir a
+        # float): one compiled _solve_step, not one per constant (compile time)
+        status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
         if stuck and status != 1 and hs_try > 1.1 * H_HOLD_MIN_S:
             # the holding torque against the capacity (H_HOLD_MIN_S above): breakaway, or
             # heading for it faster than the margin allows, inside a long sub-step: shorter
@@ -368,15 +371,15 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
             if slip0 * closing < 0.0 and abs(slip0) <= 4.0 * hs_try * abs(closing):
                 for i in range(N_DOF):
                     v1[i] = x[X_W + i]
-                status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, True, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
+                status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, not stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
                 now_stuck = status == 0
                 if status == 2:
                     for i in range(N_DOF):
                         v1[i] = x[X_W + i]
-                    status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, False, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin,
+                    status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin,
                                                1.0 if t_cl > 0.0 else -1.0)
         if status == 2:  # breakaway: slip from here, in the direction the torque pushes
-            now_stuck = False
+            now_stuck = not stuck  # False (only a stuck step breaks away); not a constant (above)
             for i in range(N_DOF):
                 v1[i] = x[X_W + i]
             status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin,
@@ -389,7 +392,7 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
                 # capacity holds them together; else xn keeps the slip, now reversed
                 for i in range(N_DOF):
                     v1[i] = xn[X_W + i]
-                st2, t2 = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, True, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
+                st2, t2 = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, not now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
                 if st2 == 0:
                     now_stuck = True
                     t_cl = t2
