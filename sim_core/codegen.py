@@ -384,7 +384,8 @@ TEMPLATES = {
     "fast": ("implicit.py", (
         "MAX_NEWTON", "E_TOL", "DEFAULT_THETA", "DEFAULT_ATOL_NM", "DEFAULT_RTOL", "ST_SUBSTEPS", "ST_NEWTON",
         "ST_REJECTED", "ST_FAILED", "N_STATS", "FAIL_NEWTON", "FAIL_BUDGET", "_net_engine_side", "_slopes", "_solve_step", "_clamp_at", "H_A1", "H_A2", "H_H1",
-        "H_H2", "H_VALID", "H_NEXT", "H_SLOPES", "H_SLOPE_AGE", "H_SLOPE_STUCK", "N_HIST", "SLOPE_EVERY", "H_MIN_S",
+        "H_H2", "H_VALID", "H_NEXT", "H_SLOPES", "H_SLOPE_AGE", "H_SLOPE_STUCK", "H_HOLD", "H_HOLD_OK", "N_HIST", "SLOPE_EVERY", "H_MIN_S",
+        "H_HOLD_MIN_S",
         "MAX_ATTEMPTS", "MAX_TINY",
         "_predict_all", "_error_ratio", "_macro_step", "advance_fast")),
     "block": ("vector.py", ("_at", "_lookup", "_peak", "_record_b", "advance_b")),
@@ -605,8 +606,7 @@ class Implicit(Scalar):
         order, parent, via, root = tree(d)
         tables = self.tables()
         own = self.own()
-        L = [f"ORDER = {order!r}", f"PARENT = {parent!r}", f"VIA = {via!r}", f"ROOT = {root!r}  # {d.inertia_names[root]}",
-             f"N_TREE = {len(order)}", f"N_OWN = {len(own)}", ""]
+        L = [f"N_OWN = {len(own)}", ""]
         # the coupling laws' Newton functions, inlined by numba into the unrolled couplings_*:
         # LLVM alone leaves one call per coupling (each law too big to inline at 11 call sites)
         used = sorted({getattr(e.coupling_law, k) for e in self.cs for k in ("start", "force", "linear")})
@@ -653,17 +653,18 @@ class Implicit(Scalar):
         # the one-pass linear update: end torques and damper work if every coupling stays on its piece
         L += ["", "", JIT_INLINE, "def couplings_linear(v1, d0, nu0, pre, h, theta, p, elem_t, own_lin):",
               '    """(every coupling still on its start piece at v1, the damper work); the end torques into elem_t."""',
-              *tables, "    damp_work = 0.0", "    ok = True"]
+              *tables, "    damp_work = 0.0"]
         for i, e in enumerate(self.cs):
             L += self.ratio(e)
             L += [f"    nu1 = {self.nu1(e)}  # {e.name}",
                   f"    d1 = d0[{i}] + 0.5 * h * (nu0[{i}] + nu1)",
                   f"    lin, te, c = {INLINE_PREFIX}{e.coupling_law.linear}(d0[{i}], d1, nu1, pre[{i}], {self.law_args(e)})",
                   f"    elem_t[{i}] = te",
+                  "    if not lin:  # off its piece: the update is not taken (elem_t, own_lin unused)",
+                  "        return False, 0.0",
                   (f"    own_lin[{own[e.name]}] = " if e.own_loss else "    damp_work += ")
-                  + f"c * (theta * nu1 + (1.0 - theta) * nu0[{i}]) * 0.5 * (nu0[{i}] + nu1)",
-                  "    ok = ok and lin"]
-        L.append("    return ok, damp_work")
+                  + f"c * (theta * nu1 + (1.0 - theta) * nu0[{i}]) * 0.5 * (nu0[{i}] + nu1)"]
+        L.append("    return True, damp_work")
         # the end torques by the coupling laws (the RK4 kernel's definition)
         L += ["", "", JIT_INLINE, "def couplings_end(v1, d0, nu0, h, p, elem_t):", *tables]
         for i, e in enumerate(self.cs):

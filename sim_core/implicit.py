@@ -15,7 +15,9 @@ thousands of times in a snap-start. This step is built for that structure:
   fraction of the step its lash zone is in contact;
 * engine (with its governors), the clutch law and road loads at the step's midpoint;
 * a stuck clutch as one body J1 + J2 whose internal torque must stay within the static
-  capacity (breakaway otherwise); a lock-up when the slip would change sign in a step;
+  capacity (breakaway otherwise; sub-steps shorten while that torque heads for the
+  capacity, so a breakaway is found to 10 us); a lock-up when the slip would change sign
+  in a step;
 * the end speeds solved by Newton's method on the tree-structured driveline (chain
   J2..J7, two wheel branches): the linear system is eliminated from the leaves to the
   differential in O(n), no matrix is formed.
@@ -101,7 +103,8 @@ def _slopes(x, h, throttle, clamp_n, stuck, p, slopes):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, slip_dir=0.0):
+def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats,
+                own_work, own_lin, slip_dir=0.0):
     """Newton iteration for one step. Returns (status, clutch torque).
 
     status 0: converged (xn holds the new state with energies booked, elem_t the element
@@ -233,9 +236,18 @@ H_NEXT = H_VALID + 1  # sub-step size the error control suggests next [s] (0 = t
 H_SLOPES = H_NEXT + 1  # Newton slopes of the externals (see _slopes) [3] ...
 H_SLOPE_AGE = H_SLOPES + 3  # ... macro steps since they were taken (-1 = never)
 H_SLOPE_STUCK = H_SLOPE_AGE + 1  # ... and the clutch state they were taken in
-N_HIST = H_SLOPE_STUCK + 1
+H_HOLD = H_SLOPE_STUCK + 1  # holding torque of a stuck clutch over the last sub-step [N m] ...
+H_HOLD_OK = H_HOLD + 1  # ... 1 if that sub-step ended stuck (else H_HOLD means nothing)
+N_HIST = H_HOLD_OK + 1
 SLOPE_EVERY = 16  # macro steps between fresh slopes (a stale slope only costs Newton passes)
 H_MIN_S = 2e-6  # smallest sub-step [s]
+# A stuck clutch breaks loose where its holding torque reaches the static capacity, and a
+# sub-step sees only that torque's mean over the sub-step: a sharp rise (a lash zone closing
+# behind the plate) can cross the capacity and fall back inside one 0.5 ms sub-step that the
+# half-shaft error control accepts. So a stuck sub-step may move the holding torque towards
+# the capacity by at most the margin left (|T1| + |T1 - T0| <= capacity), down to sub-steps
+# of H_HOLD_MIN_S, the RK4 reference's step: a breakaway is found to that time, as RK4 does.
+H_HOLD_MIN_S = 1e-5
 # tries of a sub-step (accepted or not) in one macro step before it counts as unsolvable:
 # far more than landing at the smallest sub-step with every try rejected once needs
 MAX_ATTEMPTS = 20000
@@ -246,7 +258,7 @@ MAX_TINY = 200
 
 def new_hist(n_dof: int) -> np.ndarray:
     """The error-control state of a fresh run (H_* above for a driveline of n_dof inertias)."""
-    hist = np.zeros(2 * n_dof + 9)
+    hist = np.zeros(2 * n_dof + 11)
     hist[2 * n_dof + 6] = -1.0  # H_SLOPE_AGE: never
     return hist
 
@@ -332,9 +344,42 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
         for i in range(N_DOF):  # Newton's first guess: the extrapolated acceleration
             v1[i] = x[X_W + i] + hs_try * pred[i]
         now_stuck = stuck
-        status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
+        # the calls of _solve_step below pass the same argument types (stuck a run-time bool, slip_dir a
+        # float): one compiled _solve_step, not one per constant (compile time)
+        status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
+        if stuck and status != 1 and hs_try > 1.1 * H_HOLD_MIN_S:
+            # the holding torque against the capacity (H_HOLD_MIN_S above): breakaway, or
+            # heading for it faster than the margin allows, inside a long sub-step: shorter
+            # (a landing on the macro grid stretches a sub-step by up to 1.1: none is retried
+            # once at H_HOLD_MIN_S, so the loop ends)
+            cap_s = p[P_CLUTCH_FACES_X_RADIUS_M] * p[P_CLUTCH_MU_STATIC] * Fm
+            rise = abs(t_cl - hist[H_HOLD])
+            if hist[H_HOLD_OK] > 0.5 and abs(t_cl) + rise > cap_s:
+                hs = max(hs_try * min(max(0.45 * (cap_s - abs(hist[H_HOLD])) / max(rise, 1e-9), 0.1), 0.5), H_HOLD_MIN_S)
+                stats[ST_REJECTED] += 1.0
+                continue
+            if status == 2 and hist[H_HOLD_OK] < 0.5:  # no torque to go by: halve the sub-step
+                hs = max(0.5 * hs_try, H_HOLD_MIN_S)
+                stats[ST_REJECTED] += 1.0
+                continue
+        if status == 1 and not stuck and hs_try <= H_MIN_S and hist[H_VALID] >= 1.0:
+            # the last resort before giving up: a slip about to cross zero inside the smallest
+            # sub-step, where Newton cannot settle the sign of the clutch torque (the capacity
+            # law's torque jumps there): lock up if the capacity holds, else slip on reversed
+            slip0 = x[X_W + ENGINE] - x[X_W + PLATE]
+            closing = hist[H_A1 + ENGINE] - hist[H_A1 + PLATE]
+            if slip0 * closing < 0.0 and abs(slip0) <= 4.0 * hs_try * abs(closing):
+                for i in range(N_DOF):
+                    v1[i] = x[X_W + i]
+                status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, not stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
+                now_stuck = status == 0
+                if status == 2:
+                    for i in range(N_DOF):
+                        v1[i] = x[X_W + i]
+                    status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin,
+                                               1.0 if t_cl > 0.0 else -1.0)
         if status == 2:  # breakaway: slip from here, in the direction the torque pushes
-            now_stuck = False
+            now_stuck = not stuck  # False (only a stuck step breaks away); not a constant (above)
             for i in range(N_DOF):
                 v1[i] = x[X_W + i]
             status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin,
@@ -347,7 +392,7 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
                 # capacity holds them together; else xn keeps the slip, now reversed
                 for i in range(N_DOF):
                     v1[i] = xn[X_W + i]
-                st2, t2 = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, True, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin)
+                st2, t2 = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, not now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
                 if st2 == 0:
                     now_stuck = True
                     t_cl = t2
@@ -384,6 +429,8 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
         t += hs_try
         F = _clamp_at(F0, target, rate, t)
         stuck = now_stuck
+        hist[H_HOLD] = t_cl
+        hist[H_HOLD_OK] = 1.0 if stuck else 0.0
         aux[A_CLUTCH] = t_cl
         aux[A_STUCK] = 1.0 if stuck else 0.0
         bookkeeping(z, peaks, elem_t, aux, t0 + t)
