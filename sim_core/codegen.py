@@ -666,7 +666,7 @@ class Implicit(Scalar):
                   + f"c * (theta * nu1 + (1.0 - theta) * nu0[{i}]) * 0.5 * (nu0[{i}] + nu1)"]
         L.append("    return True, damp_work")
         # the end torques by the coupling laws (the RK4 kernel's definition)
-        L += ["", "", JIT_INLINE, "def couplings_end(v1, d0, nu0, h, p, elem_t):", *tables]
+        L += ["", "", JIT, "def couplings_end(v1, d0, nu0, h, p, elem_t):", *tables]  # once per step at most: a call, less to compile
         for i, e in enumerate(self.cs):
             L += self.ratio(e)
             law = e.coupling_law
