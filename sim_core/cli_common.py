@@ -54,16 +54,29 @@ def integration_from_args(args: argparse.Namespace) -> tuple[str, float | None]:
     return integrator, step
 
 
-def params_from_args(args: argparse.Namespace, scenario_run: bool = False) -> VehicleModel:
+THERMAL_PREFIX = "clutch_thermal."
+
+
+def params_from_args(args: argparse.Namespace, scenario_run: bool = False, thermal: bool = False) -> VehicleModel:
     """--params and --set; ``scenario_run``: refuse an override the scenario replaces
-    (it would change nothing, silently)."""
+    (it would change nothing, silently); ``thermal``: the run has a thermal clutch (the
+    file's section, else the reference clutch's), so ``--set clutch_thermal.KEY`` applies
+    to it even when the file has no such section."""
     from .params import refuse_scenario_set_override
 
     overrides = dict(parse_override(s) for s in getattr(args, "set", []) or [])
     if scenario_run:
         for key, value in overrides.items():
             refuse_scenario_set_override(key, value)
-    return load_params(getattr(args, "params", None), overrides)
+    if not thermal:
+        return load_params(getattr(args, "params", None), overrides)
+    from .params import with_overrides
+    from .thermal import with_thermal
+
+    heat = {k: v for k, v in overrides.items() if k.startswith(THERMAL_PREFIX)}
+    params = with_thermal(load_params(getattr(args, "params", None),
+                                      {k: v for k, v in overrides.items() if k not in heat}))
+    return with_overrides(params, heat) if heat else params
 
 
 def to_jsonable(obj: Any) -> Any:

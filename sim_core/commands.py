@@ -153,7 +153,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .report import default_targets, measured_targets, peak_table_text, targets, targets_table_text
     from .scenario import load_scenario
 
-    params = params_from_args(args, scenario_run=True)
+    params = params_from_args(args, scenario_run=True, thermal=args.thermal)
     scenario = load_scenario(args.scenario)
     if args.history and not args.out:
         raise CommandError("--history writes to --out DIR: give one")
@@ -163,10 +163,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         scenario = scenario.replace(duration_s=args.duration)
     integrator, step = integration_from_args(args)
     d = out_dir(args)
-    if args.thermal:
-        from .thermal import with_thermal
-
-        params = with_thermal(params)
     history = simulate(scenario, params, integrator=integrator, step_s=step)
     summary = history.summary()
     which = args.targets or default_targets(params)
@@ -293,7 +289,7 @@ def cmd_abuse(args: argparse.Namespace) -> int:
     from .abuse import abuse_text, run_repeated, write_abuse_plot
     from .scenario import load_scenario
 
-    params = params_from_args(args, scenario_run=True)
+    params = params_from_args(args, scenario_run=True, thermal=True)  # abuse always heats a clutch
     for name, v in (("--interval", args.interval), ("--event-duration", args.event_duration)):
         if not (math.isfinite(v) and v > 0):
             raise CommandError(f"{name} must be a finite number > 0")

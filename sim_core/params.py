@@ -409,6 +409,14 @@ def load_params(path: str | Path | None = None, overrides: Mapping[str, Any] | N
         raise _blame_override(exc, overrides, p) from None
 
 
+def with_overrides(params: VehicleModel, overrides: Mapping[str, Any]) -> VehicleModel:
+    """``params.replace(overrides)`` for --set values: an error names the --set argument."""
+    try:
+        return params.replace(overrides)
+    except ParameterError as exc:
+        raise _blame_override(exc, overrides, Path(params.source)) from None
+
+
 def _blame_override(exc: ParameterError, overrides: Mapping[str, Any], file: Path) -> ParameterError:
     """An error caused by a --set value names that --set argument, not the file."""
     from .userfiles import short

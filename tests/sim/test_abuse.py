@@ -66,3 +66,32 @@ elements: [driveshaft_lh]
     path.write_text(text.replace("events: 2,", "events: 0,"))
     with pytest.raises(InputFileError, match="duty.yaml:10: events.1.repeat.events: a whole number"):
         load_duty_cycle(path)
+
+
+def test_set_reaches_the_thermal_clutch_the_command_adds(capsys):
+    """``--set clutch_thermal.KEY`` where the command runs a thermal clutch the parameter file
+    does not have (abuse always, simulate --thermal): it was refused as 'no section'."""
+    import argparse
+    import json
+
+    from sim_core.cli import main as driveline
+    from sim_core.cli_common import params_from_args
+
+    def ns(*sets):
+        return argparse.Namespace(params=None, set=list(sets))
+
+    got = params_from_args(ns("clutch_thermal.facing_initial_c=300", "clutch.max_clamp_load_n=5000"), thermal=True)
+    assert got.clutch_thermal.facing_initial_c == 300.0 and got.clutch.max_clamp_load_n == 5000.0
+    assert params_from_args(ns()).clutch_thermal is None  # no thermal clutch unless the run asks for one
+    with pytest.raises(ParameterError, match="no section 'clutch_thermal'"):
+        params_from_args(ns("clutch_thermal.facing_initial_c=300"))
+    with pytest.raises(ParameterError, match=r"--set clutch_thermal.nope=1: unknown key"):
+        params_from_args(ns("clutch_thermal.nope=1"), thermal=True)
+    with pytest.raises(ParameterError, match=r"--set clutch_thermal.facing_initial_c=-500: must be within"):
+        params_from_args(ns("clutch_thermal.facing_initial_c=-500"), thermal=True)
+
+    assert driveline(["abuse", "--events", "1", "--event-duration", "0.3", "--json",
+                      "--set", "clutch_thermal.facing_initial_c=300"]) == 0
+    event = json.loads(capsys.readouterr().out)["events"][0]
+    assert event["temperature_start_c"] == {"facing": 300.0, "pressure_plate": 40.0, "flywheel": 40.0}
+    assert event["mu_kinetic_start"] < 0.27  # the hot facing's mu_k (the table falls above 200 C)
