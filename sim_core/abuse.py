@@ -20,6 +20,9 @@ from .scenario import Scenario
 from .thermal import BODIES, heat_balance, with_thermal
 
 DEFAULT_EVENTS = 5
+# one sequence is one session of abuse (a vehicle life: a duty cycle's count of sessions); each
+# event is a full run, ~1 s of CPU at RK4 here (a duty cycle's 'repeat' has the same bound)
+MAX_EVENTS = 100
 DEFAULT_INTERVAL_S = 30.0
 EVENT_DURATION_S = 3.0  # a snap-start's slip ends within 1 s, a faded one's within 2 s
 
@@ -99,6 +102,10 @@ def run_repeated(params: VehicleModel, scenario: Scenario, *, events: int = DEFA
 
     if not (isinstance(events, int) and events >= 1):
         raise ParameterError(f"repeated abuse: events must be a whole number >= 1, got {events!r}")
+    if events > MAX_EVENTS:
+        raise ParameterError(f"repeated abuse: {events} events in one sequence, at most {MAX_EVENTS} (each is a "
+                             "full simulation); for a vehicle life give a durability duty cycle's event "
+                             "'repeat' and its 'count' of such sessions")
     if not interval_s >= scenario.duration_s:
         raise ParameterError(f"repeated abuse: interval_s ({interval_s:g} s, start to start) must be at least the "
                              f"event's duration ({scenario.duration_s:g} s)")

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any, Iterable, Sequence
 import numpy as np
 from numba import njit
 
+from .abuse import MAX_EVENTS
 from .layout import ELEMENTS
 
 if TYPE_CHECKING:
@@ -253,7 +254,7 @@ class DutyCycle:
 DUTY_KEYS = {"name", "life_km", "events", "elements", "strength_range_nm"}
 EVENT_KEYS = {"label", "scenario", "count", "scenario_set", "set", "repeat"}
 REPEAT_KEYS = {"events", "interval_s"}
-MAX_REPEAT = 100  # runs in one repeated-abuse occurrence
+MAX_REPEAT = MAX_EVENTS  # runs in one repeated-abuse occurrence
 # occurrences of one event in a vehicle life: a billion launches is already ~30 a minute over
 # 15 years; far beyond, the count is a typo (and 1e300 overflows the damage sum to inf)
 MAX_EVENT_COUNT = 1e12

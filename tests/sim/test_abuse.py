@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from sim_core import load_scenario
+from sim_core import load_params, load_scenario
 from sim_core.abuse import cool_down, run_repeated
 from sim_core.errors import ParameterError
 from sim_core.laws import THERMAL_PARAMS, thermal_rates
@@ -95,3 +95,13 @@ def test_set_reaches_the_thermal_clutch_the_command_adds(capsys):
     event = json.loads(capsys.readouterr().out)["events"][0]
     assert event["temperature_start_c"] == {"facing": 300.0, "pressure_plate": 40.0, "flywheel": 40.0}
     assert event["mu_kinetic_start"] < 0.27  # the hot facing's mu_k (the table falls above 200 C)
+
+
+def test_a_sequence_has_a_bound_and_says_so():
+    """100 000 events ran silently for hours (probe of issue 23, F6): one line up front."""
+    from sim_core.abuse import MAX_EVENTS
+    from sim_core.cli import main as driveline
+
+    assert driveline(["abuse", "--events", str(MAX_EVENTS + 1)]) == 2
+    with pytest.raises(ParameterError, match=f"at most {MAX_EVENTS}"):
+        run_repeated(with_thermal(load_params()), load_scenario("snap_start"), events=100_000)
