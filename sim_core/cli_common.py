@@ -50,7 +50,9 @@ def integration_from_args(args: argparse.Namespace) -> tuple[str, float | None]:
         try:
             check_step_s(step, "rk4" if integrator == "auto" else integrator)
         except ValueError as exc:
-            raise CommandError(f"--step: {exc}") from None
+            # auto's fast runs keep their own grid: --step is the step of its RK4 runs
+            what = "--step (with --integrator auto: the step of the RK4 runs)" if integrator == "auto" else "--step"
+            raise CommandError(f"{what}: {exc}") from None
     return integrator, step
 
 

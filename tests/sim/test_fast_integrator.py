@@ -277,6 +277,10 @@ def test_steps_outside_an_integrators_range_are_refused(params, capsys):
         assert main(["simulate", *argv]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "error" in err, err
+    # auto's fast runs keep their grid: its --step is the RK4 runs' step, and the line says so
+    assert main(["study", "impact-speed", "--integrator", "auto", "--step", "1e-3"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--integrator auto: the step of the RK4 runs" in err, err
     for bad in (0, float("nan"), "0.001", True, 1e-6):
         with pytest.raises(ValueError, match="step"):
             Simulator(params, integrator="fast", step_s=bad)
