@@ -529,64 +529,153 @@ class Implicit(Scalar):
     def own(self) -> dict[str, int]:
         return {e.name: i for i, e in enumerate([e for e in self.cs if e.own_loss])}
 
+    # -- runs of couplings in one loop ---------------------------------------------------------
+    # A Newton pass unrolled per coupling is ~1 KB of machine code per coupling: on the x86 of
+    # this project's machines its ~12 KB per pass ran from the instruction decoders, not the
+    # micro-op cache (perf: samples spread evenly over it, where the hand-written loop of cbe128d
+    # spent two thirds of its time in 3 KB). So consecutive couplings of one law (the ten lash
+    # zones of the reference vehicle) run in one loop over constant index tables, as the
+    # hand-written kernel did; the operations and their order are the same as unrolled.
+    def runs(self) -> list[list[int]]:
+        """The couplings in element order, as runs: a run of several is taken in one loop
+        (same law, no table, not to ground, sharing the damper loss, parameters at a constant
+        stride); any other coupling is a run of one, written out."""
+        out: list[list[int]] = []
+        for i, e in enumerate(self.cs):
+            if out and len(out[-1]) and self._loopable(e):
+                j = out[-1][-1]
+                f = self.cs[j]
+                if self._loopable(f) and f.law == e.law and j == i - 1 and self._stride(out[-1] + [i]) is not None:
+                    out[-1].append(i)
+                    continue
+            out.append([i])
+        return out
+
+    def _loopable(self, e: Element) -> bool:
+        return not e.coupling_law.table and e.b != GROUND and not e.own_loss
+
+    def _stride(self, members: list[int]) -> int | None:
+        """The parameter block stride of a run (each member's block at a constant distance, the
+        law's numbers at the same offsets in it), or None."""
+        def offs(i):
+            e = self.cs[i]
+            r = self.lay.param(f"{e.name}.ratio")
+            return r, tuple(self.lay.param(f"{e.name}.{k}") - r for k in e.coupling_law.params)
+        first, rel = offs(members[0])
+        if len(members) == 1:
+            return 0
+        stride = offs(members[1])[0] - first
+        for k, i in enumerate(members):
+            r, o = offs(i)
+            if o != rel or r != first + k * stride:
+                return None
+        return stride
+
+    def run_tables(self) -> list[str]:
+        """The constant index tables of the loops (module level)."""
+        L = []
+        for g, m in enumerate(self.runs()):
+            if len(m) < 2:
+                continue
+            es = [self.cs[i] for i in m]
+            L += [f"RUN{g}_A = np.array({[e.a for e in es]!r}, dtype=np.int64)  # {', '.join(e.name for e in es)}",
+                  f"RUN{g}_B = np.array({[e.b for e in es]!r}, dtype=np.int64)",
+                  f"RUN{g}_GEARED = np.array({[e.geared for e in es]!r})"]
+        return L
+
+    def run_head(self, g: int, m: list[int]) -> tuple[list[str], dict[str, str]]:
+        """The loop head of run g and the index expressions of its members (the loop's e, a, b, r),
+        or for a run of one the literal ones."""
+        if len(m) == 1:
+            i = m[0]
+            e = self.cs[i]
+            x = {"E": str(i), "A": str(e.a), "B": "" if e.b == GROUND else str(e.b),
+                 "r": f"r_{e.name}" if e.geared else "", "args": self.law_args(e), "pre": f"pre[{i}]",
+                 "name": e.name, "note": f"{e.name}: {e.description}", "ind": "    "}
+            return self.ratio(e), x
+        es = [self.cs[i] for i in m]
+        law = es[0].coupling_law
+        r0 = self.lay.param(f"{es[0].name}.ratio")
+        stride = self._stride(m)
+        args = ", ".join(f"p[q + {self.lay.param(f'{es[0].name}.{k}') - r0}]" for k in law.params)
+        head = [f"    for k in range({len(m)}):  # {', '.join(e.name for e in es)}: {law.name}",
+                f"        e = {m[0]} + k",
+                f"        a = RUN{g}_A[k]",
+                f"        b = RUN{g}_B[k]",
+                f"        q = {r0} + {stride} * k",
+                f"        r = p[q] if RUN{g}_GEARED[k] else 1.0"]
+        x = {"E": "e", "A": "a", "B": "b", "r": "r", "args": args,  # (a run has no own-loss coupling: no name)
+             "pre": f"{INLINE_PREFIX}{law.start}(d0[e], {args})", "name": "", "note": law.name, "ind": "        "}
+        return head, x
+
+    @staticmethod
+    def rel_speed(x: dict[str, str]) -> str:
+        if not x["B"]:
+            return f"v1[{x['A']}]"
+        return f"v1[{x['A']}] - {x['r']} * v1[{x['B']}]" if x["r"] else f"v1[{x['A']}] - v1[{x['B']}]"
+
     def newton(self, order, parent, via, root) -> list[str]:
-        """One Newton pass in local variables (registers, not arrays): ``newton_residual``
-        (every force at the end speeds v1: the residual R, the diagonal D of the linear
-        system, one off-diagonal O per coupling) and ``newton_update`` (the tree elimination,
-        leaves first, then back-substitution from the root). The operations and their order
-        are those of a loop over arrays, so results are bit for bit the same."""
+        """One Newton pass: ``newton_residual`` (every force at the end speeds v1: the residual R,
+        the diagonal D of the linear system, one off-diagonal O per coupling, into the Newton work
+        array ``nw``) and ``newton_update`` (the tree elimination in local variables, leaves first,
+        then back-substitution from the root; the update into ``nw`` too). The operations and
+        their order are those of the hand-written loop over arrays, so results are bit for bit
+        the same."""
         d, own = self.d, self.own()
         n = d.n_dof
         eng, pl, bl, br = d.clutch.a, d.clutch.b, d.road.a, d.road.b
+        R, D, O = "NW_R + ", "NW_D + ", "NW_O + "
         L = ["", "", JIT_INLINE,
-             "def newton_residual(x, v1, d0, nu0, pre, h, theta, p, mh, stuck, t_eng, t_cl, t_rdl, t_rdr, own_work):",
+             "def newton_residual(x, v1, d0, nu0, pre, h, theta, p, mh, stuck, t_eng, t_cl, t_rdl, t_rdr, own_work, nw):",
              '    """(residual work over the step, damper work of the couplings sharing one loss, every coupling',
-             '    still on one linear piece, R, D, O) at the end speeds v1; J1 merged into J2 when stuck."""',
-             *self.tables()]
-        L += [f"    s{i} = v1[{i}]" for i in range(n)]  # the end speeds
-        L += [f"    m{i} = mh[{i}]" for i in range(n)]
-        # residual: forces - M (v1 - v0) / h
-        L += [f"    D{i} = m{i}" for i in range(n)]
-        L += [f"    R{i} = -(s{i} - x[{n + i}]) * m{i}" for i in range(n)]
-        L += [f"    R{eng} += t_eng - t_cl", f"    R{pl} += t_cl", f"    R{bl} -= t_rdl", f"    R{br} -= t_rdr",
-              "    damp_work = 0.0", "    linear = True"]
-        for i, e in enumerate(self.cs):
-            L += self.ratio(e)
-            nu1 = f"s{e.a}" if e.b == GROUND else (f"s{e.a} - r_{e.name} * s{e.b}" if e.geared else f"s{e.a} - s{e.b}")
-            L += [f"    # {e.name}: {e.description}",
-                  f"    nu1 = {nu1}",
-                  f"    d1 = d0[{i}] + 0.5 * h * (nu0[{i}] + nu1)",
-                  f"    fel, kel, c, lin = {INLINE_PREFIX}{e.coupling_law.force}(d0[{i}], d1, pre[{i}], {self.law_args(e)})",
-                  f"    fd = c * (theta * nu1 + (1.0 - theta) * nu0[{i}])",
-                  (f"    own_work[{own[e.name]}] = fd * 0.5 * (nu0[{i}] + nu1)" if e.own_loss else
-                   f"    damp_work += fd * 0.5 * (nu0[{i}] + nu1)"),
-                  "    fe = fel + fd",
-                  "    kap = kel * 0.5 * h + c * theta",
-                  f"    R{e.a} -= fe",
-                  f"    D{e.a} += kap"]
-            if e.b != GROUND:
-                r = f"r_{e.name} * " if e.geared else ""
-                L += [f"    R{e.b} += {r}fe", f"    D{e.b} += kap" + (f" * r_{e.name} * r_{e.name}" if e.geared else ""),
-                      f"    O{i} = -kap" + (f" * r_{e.name}" if e.geared else "")]
+             '    still on one linear piece) at the end speeds v1, the system into nw; J1 merged into J2 when stuck."""',
+             *self.tables(),
+             "    for i in range(N_DOF):  # residual: forces - M (v1 - v0) / h",
+             "        nw[NW_D + i] = mh[i]",
+             "        nw[NW_R + i] = -(v1[i] - x[N_DOF + i]) * mh[i]",
+             f"    nw[{R}{eng}] += t_eng - t_cl", f"    nw[{R}{pl}] += t_cl", f"    nw[{R}{bl}] -= t_rdl",
+             f"    nw[{R}{br}] -= t_rdr", "    damp_work = 0.0", "    linear = True"]
+        for g, m in enumerate(self.runs()):
+            head, x = self.run_head(g, m)
+            t = x["ind"]
+            E, A, B, r = x["E"], x["A"], x["B"], x["r"]
+            L += head
+            if len(m) == 1:
+                L.append(f"    # {x['note']}")
+            L += [f"{t}nu1 = {self.rel_speed(x)}",
+                  f"{t}d1 = d0[{E}] + 0.5 * h * (nu0[{E}] + nu1)",
+                  f"{t}fel, kel, c, lin = {INLINE_PREFIX}{self.cs[m[0]].coupling_law.force}(d0[{E}], d1, {x['pre']}, {x['args']})",
+                  f"{t}fd = c * (theta * nu1 + (1.0 - theta) * nu0[{E}])",
+                  (f"{t}own_work[{own[x['name']]}] = fd * 0.5 * (nu0[{E}] + nu1)" if x["name"] in own else
+                   f"{t}damp_work += fd * 0.5 * (nu0[{E}] + nu1)"),
+                  f"{t}fe = fel + fd",
+                  f"{t}kap = kel * 0.5 * h + c * theta",
+                  f"{t}nw[{R}{A}] -= fe",
+                  f"{t}nw[{D}{A}] += kap"]
+            if B:
+                L += [f"{t}nw[{R}{B}] += " + (f"{r} * fe" if r else "fe"),
+                      f"{t}nw[{D}{B}] += kap" + (f" * {r} * {r}" if r else ""),
+                      f"{t}nw[{O}{E}] = -kap" + (f" * {r}" if r else "")]
             else:
-                L.append(f"    O{i} = 0.0")
-            L.append("    linear = linear and lin")
+                L.append(f"{t}nw[{O}{E}] = 0.0")
+            L.append(f"{t}linear = linear and lin")
         L += ["    if stuck:  # J1 and J2 as one body: the engine's equation merged into the plate's",
-              f"        D{pl} += D{eng}", f"        R{pl} += R{eng}", f"        R{eng} = 0.0",
+              f"        nw[{D}{pl}] += nw[{D}{eng}]", f"        nw[{R}{pl}] += nw[{R}{eng}]", f"        nw[{R}{eng}] = 0.0",
               "    # the work the residual torques would do over the step, at the mean speed and at the",
               "    # speed change they would cause (so also at rest)",
-              "    work = 0.0"]
-        L += [f"    work += abs(R{i}) * (0.5 * abs(x[{n + i}] + s{i}) + abs(R{i}) / m{i})" for i in range(n)]
-        tup = lambda c, k: "(" + ", ".join(f"{c}{i}" for i in range(k)) + ("," if k == 1 else "") + ")"  # noqa: E731
-        nc = len(self.cs)
-        L += ["    work *= h", f"    return work, damp_work, linear, {tup('R', n)}, {tup('D', n)}, {tup('O', nc)}"]
+              "    work = 0.0",
+              "    for i in range(N_DOF):",
+              "        work += abs(nw[NW_R + i]) * (0.5 * abs(x[N_DOF + i] + v1[i]) + abs(nw[NW_R + i]) / mh[i])",
+              "    work *= h", "    return work, damp_work, linear"]
         # the update
-        L += ["", "", JIT_INLINE, "def newton_update(res, dia, off, stuck, slope_e, slope_l, slope_r, v1, delta):",
+        nc = len(self.cs)
+        L += ["", "", JIT_INLINE, "def newton_update(nw, stuck, slope_e, slope_l, slope_r, v1):",
               '    """One Newton update of the end speeds v1 from newton_residual\'s system, the slopes of the',
-              '    engine side and the road loads on the diagonal; the update into delta."""',
-              f"    {', '.join(f'R{i}' for i in range(n))}, = res", f"    {', '.join(f'D{i}' for i in range(n))}, = dia",
-              f"    {', '.join(f'O{i}' for i in range(nc))}, = off",
-              "    if stuck:", f"        D{pl} -= 0.5 * slope_e", "    else:", f"        D{eng} -= 0.5 * slope_e",
+              '    engine side and the road loads on the diagonal; the update into nw[NW_DELTA:]."""']
+        L += [f"    R{i} = nw[{R}{i}]" for i in range(n)]
+        L += [f"    D{i} = nw[{D}{i}]" for i in range(n)]
+        L += [f"    O{e} = nw[{O}{e}]" for e in range(nc)]
+        L += ["    if stuck:", f"        D{pl} -= 0.5 * slope_e", "    else:", f"        D{eng} -= 0.5 * slope_e",
               f"    D{bl} += 0.5 * slope_l", f"    D{br} += 0.5 * slope_r",
               "    # tree elimination, leaves first (each diagonal kept inverted for the back-substitution)"]
         names = d.inertia_names
@@ -598,7 +687,7 @@ class Implicit(Scalar):
             L.append(f"    U{i} = (R{i} - O{e} * U{q}) * D{i}")
         L += [f"    U{eng} = U{pl} if stuck else R{eng} / D{eng}"]
         for i in range(n):
-            L += [f"    delta[{i}] = U{i}", f"    v1[{i}] += U{i}"]
+            L += [f"    nw[NW_DELTA + {i}] = U{i}", f"    v1[{i}] += U{i}"]
         return L
 
     def source(self) -> str:
@@ -606,7 +695,10 @@ class Implicit(Scalar):
         order, parent, via, root = tree(d)
         tables = self.tables()
         own = self.own()
-        L = [f"N_OWN = {len(own)}", ""]
+        n = d.n_dof
+        # the Newton work array: the update, the residual, the diagonal, one off-diagonal per coupling
+        L = [f"N_OWN = {len(own)}", f"NW_DELTA = 0", f"NW_R = {n}", f"NW_D = {2 * n}", f"NW_O = {3 * n}",
+             f"N_NW = {3 * n + len(self.cs)}", *self.run_tables(), ""]
         # the coupling laws' Newton functions, inlined by numba into the unrolled couplings_*:
         # LLVM alone leaves one call per coupling (each law too big to inline at 11 call sites)
         used = sorted({getattr(e.coupling_law, k) for e in self.cs for k in ("start", "force", "linear")})
@@ -654,16 +746,18 @@ class Implicit(Scalar):
         L += ["", "", JIT_INLINE, "def couplings_linear(v1, d0, nu0, pre, h, theta, p, elem_t, own_lin):",
               '    """(every coupling still on its start piece at v1, the damper work); the end torques into elem_t."""',
               *tables, "    damp_work = 0.0"]
-        for i, e in enumerate(self.cs):
-            L += self.ratio(e)
-            L += [f"    nu1 = {self.nu1(e)}  # {e.name}",
-                  f"    d1 = d0[{i}] + 0.5 * h * (nu0[{i}] + nu1)",
-                  f"    lin, te, c = {INLINE_PREFIX}{e.coupling_law.linear}(d0[{i}], d1, nu1, pre[{i}], {self.law_args(e)})",
-                  f"    elem_t[{i}] = te",
-                  "    if not lin:  # off its piece: the update is not taken (elem_t, own_lin unused)",
-                  "        return False, 0.0",
-                  (f"    own_lin[{own[e.name]}] = " if e.own_loss else "    damp_work += ")
-                  + f"c * (theta * nu1 + (1.0 - theta) * nu0[{i}]) * 0.5 * (nu0[{i}] + nu1)"]
+        for g, m in enumerate(self.runs()):
+            head, x = self.run_head(g, m)
+            t, E = x["ind"], x["E"]
+            L += head
+            L += [f"{t}nu1 = {self.rel_speed(x)}" + ("  # " + x["name"] if x["name"] else ""),
+                  f"{t}d1 = d0[{E}] + 0.5 * h * (nu0[{E}] + nu1)",
+                  f"{t}lin, te, c = {INLINE_PREFIX}{self.cs[m[0]].coupling_law.linear}(d0[{E}], d1, nu1, {x['pre']}, {x['args']})",
+                  f"{t}elem_t[{E}] = te",
+                  f"{t}if not lin:  # off its piece: the update is not taken (elem_t, own_lin unused)",
+                  f"{t}    return False, 0.0",
+                  (f"{t}own_lin[{own[x['name']]}] = " if x["name"] in own else f"{t}damp_work += ")
+                  + f"c * (theta * nu1 + (1.0 - theta) * nu0[{E}]) * 0.5 * (nu0[{E}] + nu1)"]
         L.append("    return True, damp_work")
         # the end torques by the coupling laws (the RK4 kernel's definition)
         L += ["", "", JIT, "def couplings_end(v1, d0, nu0, h, p, elem_t):", *tables]  # once per step at most: a call, less to compile

@@ -48,6 +48,7 @@ N_DOF = N_X = N_CPL = N_AUX = ENGINE = PLATE = BELT_L = BELT_R = X_W = X_GOV = 0
 X_EN_ENGINE = X_EN_SLIP = X_EN_ROAD = P_INVJ = P_CLUTCH_FACES_X_RADIUS_M = P_CLUTCH_MU_STATIC = 0
 P_CLUTCH_MAX_CLAMP_LOAD_N = P_CLUTCH_RATE_N_PER_S = P_CLUTCH_STICK_WINDOW_RAD_S = N_OWN = A_CLUTCH = A_STUCK = 0
 P_ENGINE_GOVERNOR_RAD_S = P_ENGINE_GOVERNOR_INTEGRAL_GAIN_PER_RAD = P_CLUTCH_SLIP_LAW = 0
+NW_DELTA = N_NW = 0
 ERR_CPL = ERR_A = ERR_B = ERR_R = ERR_K = ERR_C = ()
 engine_at = governor_demand_at = governor_integrates_at = kinetic_mu_at = road_at = None
 couplings_state = couplings_start = newton_residual = newton_update = couplings_linear = couplings_end = book_losses = None
@@ -103,7 +104,7 @@ def _slopes(x, h, throttle, clamp_n, stuck, p, slopes):
 
 
 @njit(cache=True, error_model="numpy", _nrt=False)
-def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats,
+def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, nw, elem_t, stats,
                 own_work, own_lin, slip_dir=0.0):
     """Newton iteration for one step. Returns (status, clutch torque).
 
@@ -112,7 +113,8 @@ def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, s
     would need more than its static capacity (breakaway; xn untouched).
     On entry ``v1`` holds the initial guess of the end speeds, ``d0``/``nu0`` each element's
     deflection and relative speed at the start, ``mh`` each inertia over h, ``slopes`` the
-    Newton slopes of the net J1 torque and the two road loads (see _slopes). ``slip_dir``
+    Newton slopes of the net J1 torque and the two road loads (see _slopes); ``nw`` is scratch for
+    the Newton system and its update (NW_* of the generated module). ``slip_dir``
     (+-1) fixes the direction of slip for a breakaway step, which starts from zero slip.
     ``own_work``/``own_lin``: scratch for the damper work of couplings booking their own loss.
 
@@ -158,8 +160,8 @@ def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, s
         # the residual (forces - M (v1 - v0) / h, every force at the current end speeds), each
         # coupling's discrete-gradient spring and damper with their Newton terms, and the work
         # the residual torques would do over the step
-        work, damp_work, linear_c, res, dia, off = newton_residual(x, v1, d0, nu0, pre, h, theta, p, mh, stuck,
-                                                                   t_eng, t_cl, t_rdl, t_rdr, own_work)
+        work, damp_work, linear_c = newton_residual(x, v1, d0, nu0, pre, h, theta, p, mh, stuck,
+                                                    t_eng, t_cl, t_rdl, t_rdr, own_work, nw)
         linear = linear and linear_c
         if not np.isfinite(work):
             stats[ST_NEWTON] += it + 1.0
@@ -168,7 +170,7 @@ def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, s
             converged = True
             break
         # one Newton update on the tree of the driveline (no matrix formed)
-        newton_update(res, dia, off, stuck, slope_e, slope_l, slope_r, v1, delta)
+        newton_update(nw, stuck, slope_e, slope_l, slope_r, v1)
         if linear:
             # every coupling stayed on one linear piece: if the update keeps them there, the
             # forces are affine in v1 and the update solved the step exactly, the engine side
@@ -182,9 +184,9 @@ def _solve_step(x, xn, h, clamp_n, throttle, p, theta, stuck, v1, d0, nu0, mh, s
                 damp_work = damp_lin
                 for i in range(own_work.shape[0]):
                     own_work[i] = own_lin[i]
-                t_eng += 0.5 * slope_e * delta[PLATE if stuck else ENGINE]
-                t_rdl += 0.5 * slope_l * delta[BELT_L]
-                t_rdr += 0.5 * slope_r * delta[BELT_R]
+                t_eng += 0.5 * slope_e * nw[NW_DELTA + (PLATE if stuck else ENGINE)]
+                t_rdl += 0.5 * slope_l * nw[NW_DELTA + BELT_L]
+                t_rdr += 0.5 * slope_r * nw[NW_DELTA + BELT_R]
                 if gov_on:
                     gi1 = gi0 + h * p[P_ENGINE_GOVERNOR_INTEGRAL_GAIN_PER_RAD] * (p[P_ENGINE_GOVERNOR_RAD_S] - w1n)
                 have_end = True
@@ -303,7 +305,7 @@ def _error_ratio(x, xn, hist, hs, p, pred, atol_nm, rtol):
 
 @njit(cache=True, error_model="numpy", _nrt=False)
 def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hist, atol_nm, rtol,
-                aux, v1, d0, nu0, jv, mh, pred, slopes, delta, elem_t, stats, own_work, own_lin):
+                aux, v1, d0, nu0, jv, mh, pred, slopes, nw, elem_t, stats, own_work, own_lin):
     """Advance x by the macro step h in error-controlled sub-steps; peaks and lock-up
     bookkeeping at the end of every sub-step. Returns False if a sub-step could not be
     solved even at the smallest size."""
@@ -346,7 +348,7 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
         now_stuck = stuck
         # the calls of _solve_step below pass the same argument types (stuck a run-time bool, slip_dir a
         # float): one compiled _solve_step, not one per constant (compile time)
-        status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
+        status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, nw, elem_t, stats, own_work, own_lin, 0.0)
         if stuck and status != 1 and hs_try > 1.1 * H_HOLD_MIN_S:
             # the holding torque against the capacity (H_HOLD_MIN_S above): breakaway, or
             # heading for it faster than the margin allows, inside a long sub-step: shorter
@@ -371,18 +373,18 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
             if slip0 * closing < 0.0 and abs(slip0) <= 4.0 * hs_try * abs(closing):
                 for i in range(N_DOF):
                     v1[i] = x[X_W + i]
-                status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, not stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
+                status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, not stuck, v1, d0, nu0, mh, slopes, nw, elem_t, stats, own_work, own_lin, 0.0)
                 now_stuck = status == 0
                 if status == 2:
                     for i in range(N_DOF):
                         v1[i] = x[X_W + i]
-                    status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin,
+                    status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, stuck, v1, d0, nu0, mh, slopes, nw, elem_t, stats, own_work, own_lin,
                                                1.0 if t_cl > 0.0 else -1.0)
         if status == 2:  # breakaway: slip from here, in the direction the torque pushes
             now_stuck = not stuck  # False (only a stuck step breaks away); not a constant (above)
             for i in range(N_DOF):
                 v1[i] = x[X_W + i]
-            status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin,
+            status, t_cl = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, now_stuck, v1, d0, nu0, mh, slopes, nw, elem_t, stats, own_work, own_lin,
                                        1.0 if t_cl > 0.0 else -1.0)
         elif status == 0 and not now_stuck:
             slip0 = x[X_W + ENGINE] - x[X_W + PLATE]
@@ -392,7 +394,7 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
                 # capacity holds them together; else xn keeps the slip, now reversed
                 for i in range(N_DOF):
                     v1[i] = xn[X_W + i]
-                st2, t2 = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, not now_stuck, v1, d0, nu0, mh, slopes, delta, elem_t, stats, own_work, own_lin, 0.0)
+                st2, t2 = _solve_step(x, xn, hs_try, Fm, throttle, p, theta, not now_stuck, v1, d0, nu0, mh, slopes, nw, elem_t, stats, own_work, own_lin, 0.0)
                 if st2 == 0:
                     now_stuck = True
                     t_cl = t2
@@ -464,7 +466,7 @@ def advance_fast(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, 
         jv[i] = 1.0 / p[P_INVJ + i]
     pred = np.empty(N_DOF)
     slopes = np.empty(3)
-    delta = np.empty(N_DOF)
+    nw = np.empty(N_NW)
     elem_t = np.empty(N_CPL)
     aux = np.zeros(N_AUX)
     sub_t = np.empty(N_CPL)
@@ -492,7 +494,7 @@ def advance_fast(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, 
                 record(rec, row, t, x, k1, p, elem_t, aux)
                 z[Z_NREC] = row + 1
         ok = _macro_step(x, xn, h, F, target, rate, throttle, p, theta, t, z, peaks, hist, atol_nm, rtol,
-                         sub_aux, v1, d0, nu0, jv, mh, pred, slopes, delta, sub_t, stats,
+                         sub_aux, v1, d0, nu0, jv, mh, pred, slopes, nw, sub_t, stats,
                          own_work, own_lin)
         z[Z_CLAMP] = _clamp_at(F, target, rate, h)
         total = 0.0
