@@ -30,8 +30,9 @@ coupling law's discrete-gradient form).
 
 Written once for any driveline: :mod:`codegen` copies this file's functions into each
 description's generated module, where the per-element terms (``couplings_*``), one Newton
-pass in local variables (``newton_residual``, and ``newton_update``: the tree elimination
-unrolled in the description's leaf-to-root order), the special elements' helpers
+pass (``newton_residual``: consecutive couplings of one law in one loop, the system in the
+work array ``nw``; ``newton_update``: the tree elimination unrolled in local variables in the
+description's leaf-to-root order), the special elements' helpers
 (``engine_at``, ``road_at``, ...) and the layout's indices are generated, all inlined by numba
 into the drivers below (docs/performance.md: what that is worth).
 """
