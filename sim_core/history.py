@@ -286,9 +286,8 @@ def oscillation_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, sign: floa
     least ``min_prominence`` of its range (noise and lash ripple make none), each refined
     by a parabola through its three samples, so the result moves smoothly with the trace.
     """
-    from scipy.signal import find_peaks
-
     from .filters import low_pass
+    from .peaks import find_peaks
 
     if t.size < 32:
         return math.nan
@@ -300,8 +299,8 @@ def oscillation_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, sign: floa
     if ys.size < 16:
         return math.nan
     prom = min_prominence * (float(np.ptp(ys)) or 1.0)
-    crests, _ = find_peaks(ys, prominence=prom)
-    troughs, _ = find_peaks(-ys, prominence=prom)
+    crests = find_peaks(ys, prominence=prom)
+    troughs = find_peaks(-ys, prominence=prom)
     crests = crests[t[start + crests] >= t0 - lead]
     if crests.size == 0:
         return math.nan
