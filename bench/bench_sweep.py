@@ -148,15 +148,21 @@ def sweep(tmp: Path, spec, workers: int | None, scheduler: str | None = None, ta
 
 
 def cluster(workers: int):
-    """A LocalCluster of ``workers`` single-threaded processes on 127.0.0.1 (scheduler and
-    dashboard on ports of this bench's range), kept for the repeats of one worker count."""
+    """The tree's embedded LocalCluster (``sim_core.sweep.run.local_cluster``: what `driveline
+    sweep` starts) of ``workers`` single-threaded processes on
+    127.0.0.1, scheduler and dashboard on ports of this bench's range, kept for the repeats
+    of one worker count; a tree without that function gets the cluster it started then."""
     import logging
 
-    from distributed import LocalCluster
+    ports = {"scheduler_port": PORT + 2 * workers, "dashboard_address": f"127.0.0.1:{PORT + 2 * workers + 1}"}
+    try:
+        from sim_core.sweep.run import local_cluster
+    except ImportError:  # cbe128d: the LocalCluster its dask_client made, as written there
+        from distributed import LocalCluster
 
-    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        scheduler_port=PORT + 2 * workers, dashboard_address=f"127.0.0.1:{PORT + 2 * workers + 1}",
-                        worker_dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            worker_dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR, **ports)
+    return local_cluster(workers, **ports)
 
 
 def measure_tree(samples: int, integrators: list[str], big: int, repeat: int, tmp: Path) -> dict:

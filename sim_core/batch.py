@@ -28,8 +28,10 @@ def initial_condition(scenario: Scenario, params: VehicleModel | None = None) ->
 
 
 def simulator_for(scenario: Scenario, params: VehicleModel | None = None, *,
-                  step_s: float | None = None, record: bool = True, integrator: str = "rk4") -> Simulator:
-    """A Simulator set up at the scenario's start (pedal down, engine held or idling)."""
+                  step_s: float | None = None, record: bool = True, integrator: str = "rk4",
+                  record_channels: str = "all") -> Simulator:
+    """A Simulator set up at the scenario's start (pedal down, engine held or idling);
+    ``record_channels``: as the Simulator's ("series": what a sweep reads)."""
     from .impact import with_kerb
 
     params = with_kerb(params if params is not None else load_params(), scenario)
@@ -40,6 +42,7 @@ def simulator_for(scenario: Scenario, params: VehicleModel | None = None, *,
         step_s=step_s,
         record_interval_s=scenario.record_interval_s if record else None,
         integrator=integrator,
+        record_channels=record_channels,
     )
 
 

@@ -305,12 +305,10 @@ class Scalar:
         """One record row from the state, the first stage's derivative, torques and aux."""
         d, lay = self.d, self.lay
         n = d.n_dof
-        L = [JIT, "def record(rec, row, t, x, k1, p, elem_t, aux):",
-             '    """One row of every channel (layout.Layout.channels) at time t."""']
-        ch = lay.channel
+        rows: dict[str, str] = {}  # channel -> its line's right-hand side (and the element's name)
 
         def put(name: str, expr: str, note: str = "") -> None:
-            L.append(f"    rec[row, {ch(name)}] = {expr}" + (f"  # {note}" if note else ""))
+            rows[name] = expr + (f"  # {note}" if note else "")
 
         put("time_s", "t")
         for i, j in enumerate(self.names):
@@ -364,6 +362,16 @@ class Scalar:
         if th is not None:
             for name, rise, start in zip(THERMAL_CHANNELS, THERMAL_STATES, ("facing", "pressure_plate", "flywheel")):
                 put(name, f"{_p(lay, th.name, start + '_initial_c')} + x[{lay.state(rise)}]", th.name)
+        series = lay.series_channels  # a sweep's narrower buffer: the same values, fewer columns
+        if set(rows) != set(lay.channels) or len(series) >= lay.n_ch:  # the width tells the two apart
+            raise RuntimeError("codegen: the record row does not match the layout's channels")
+        L = [JIT, "def record(rec, row, t, x, k1, p, elem_t, aux):",
+             '    """One row of every channel (layout.Layout.channels) at time t; into a buffer of',
+             f'    {len(series)} columns only layout.Layout.series_channels (what a sweep reads)."""',
+             f"    if rec.shape[1] == {len(series)}:"]
+        L += [f"        rec[row, {j}] = {rows[name]}" for j, name in enumerate(series)]
+        L += ["        return"]
+        L += [f"    rec[row, {lay.channel(name)}] = {expr}" for name, expr in rows.items()]
         return "\n".join(L)
 
     def clamp_target(self) -> str:

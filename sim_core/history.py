@@ -60,6 +60,9 @@ class History:
     gear: str
     integrator: str = "rk4"
     description: "Description | None" = None  # the driveline simulated (None: the parameter set's)
+    # the data's columns when a run recorded fewer than its layout's channels (a sweep's
+    # Simulator(record_channels="series"): layout.series_channels); None: all of them
+    columns: tuple[str, ...] | None = None
 
     # -- raw access --------------------------------------------------------------------
     @property
@@ -77,7 +80,7 @@ class History:
     @property
     def channels(self) -> tuple[str, ...]:
         """The names of the data's columns."""
-        return self.layout.channels
+        return self.layout.channels if self.columns is None else self.columns
 
     @property
     def t(self) -> np.ndarray:
@@ -85,9 +88,11 @@ class History:
 
     def channel(self, name: str) -> np.ndarray:
         try:
-            return self.data[:, self.layout.channel(name)]
-        except KeyError:
-            raise KeyError(f"no channel {name!r}; see History.channels") from None
+            j = self.layout.channel(name) if self.columns is None else self.columns.index(name)
+        except (KeyError, ValueError):
+            only = "" if self.columns is None else " (this run recorded only its series channels)"
+            raise KeyError(f"no channel {name!r}{only}; see History.channels") from None
+        return self.data[:, j]
 
     def torque(self, element: str) -> np.ndarray:
         return self.channel(f"torque_{element}_nm")
@@ -133,6 +138,9 @@ class History:
         """Engine work against kinetic + elastic energy + losses (J), at the end. Every
         energy channel of the description counts: an element booking its losses on its
         own (``energy_<name>_j``) appears as ``<name>_loss_j``."""
+        if self.columns is not None:
+            raise ValueError("energy_balance needs every channel (angles, deflections): this run recorded only "
+                             "its series channels (record_channels='series')")
         d = self.driveline
         lay = layout_of(d)
         x_end, x0 = self.data[-1], self.data[0]

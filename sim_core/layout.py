@@ -106,6 +106,15 @@ class Layout:
         except ValueError:
             raise KeyError(f"no channel {name!r} (have: {', '.join(self.channels)})") from None
 
+    @property
+    def series_channels(self) -> tuple[str, ...]:
+        """The channels a run's outputs are read off (time, speeds, coupling torques, energies,
+        clutch temperatures), in record order: what a sweep records (``Simulator(...,
+        record_channels="series")``; the generated ``record`` writes only these into a buffer
+        of this width)."""
+        return tuple(c for c in self.channels if c == "time_s" or c.startswith(("speed_", "torque_", "energy_"))
+                     or c.startswith("clutch_temperature_"))
+
     def aux_index(self, name: str) -> int:
         return self.aux.index(name)
 

@@ -346,6 +346,18 @@ class VehicleModel:
 
     def replace(self, overrides: Mapping[str, Any]) -> "VehicleModel":
         """A copy with dotted-key overrides applied and validated again."""
+        heads = {key.partition(".")[0] for key in overrides}
+        if all("." in key for key in overrides) and all(_plain_section(self, h) for h in heads):
+            # only the sections touched are taken apart and built again (the same checks and
+            # messages; the rest is the same objects): a sweep variant's replace() cost a
+            # third of its time deep-copying the untouched sections
+            raw = {h: copy.deepcopy(_plain(getattr(self, h))) for h in heads}
+            for key, value in overrides.items():
+                _set_dotted(raw, key, value, self.source)
+            model = dataclasses.replace(self, **{h: _build(type(getattr(self, h)), raw[h], h + ".", self.source)
+                                                 for h in heads})
+            _check_relations(model, self.source)
+            return model
         raw = to_dict(self)
         for key, value in overrides.items():
             _set_dotted(raw, key, value, self.source)
@@ -474,6 +486,17 @@ def _set_dotted(raw: dict, key: str, value: Any, source: str) -> None:
         why = f"unknown key (no {key!r} in {source})"
         raise ParameterError(f"{source}: override {key!r}: {why}", key=key, why=why)
     node[parts[-1]] = value
+
+
+_SECTION_FIELDS = {f.name: f for f in dataclasses.fields(VehicleModel)}
+
+
+def _plain_section(model: VehicleModel, name: str) -> bool:
+    """Whether ``name`` is a section of the parameter set that holds one record now (not a
+    keyed one, not an absent optional one): replace() can rebuild it on its own."""
+    f = _SECTION_FIELDS.get(name)
+    return (f is not None and not f.metadata.get("internal") and not f.metadata.get("keyed")
+            and dataclasses.is_dataclass(getattr(model, name)))
 
 
 def to_dict(obj: Any) -> dict:

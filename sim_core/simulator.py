@@ -203,6 +203,9 @@ class Simulator:
     ``integrator="fast"``: :mod:`sim_core.implicit`, macro steps of ``step_s`` (default
     0.5 ms, the output grid) with error-controlled implicit sub-steps inside; for batch
     runs and sweeps (docs/performance.md).
+    ``record_channels="series"``: record only ``layout.series_channels`` (time, speeds,
+    coupling torques, energies, clutch temperatures: what a sweep's outputs are read off),
+    the same values in a buffer of a third of the width; ``history()`` names its columns.
     """
 
     def __init__(
@@ -215,6 +218,7 @@ class Simulator:
         step_s: float | None = None,
         record_interval_s: float | None = None,
         integrator: str = "rk4",
+        record_channels: str = "all",
     ) -> None:
         self.params = params if params is not None else load_params()
         self.initial = initial
@@ -247,6 +251,10 @@ class Simulator:
                         net=ch(f"net_torque_{first}_nm"), torque=ch(f"torque_{lay.coupling_names[0]}_nm"),
                         belt_l=self.description.road.a, belt_r=self.description.road.b,
                         engine=self.description.engine.b)
+        if record_channels not in ("all", "series"):
+            raise ValueError(f"record_channels must be 'all' or 'series', got {record_channels!r}")
+        self._rec_columns = lay.series_channels if record_channels == "series" else None
+        self._rec_width = lay.n_ch if self._rec_columns is None else len(self._rec_columns)
         if record_interval_s is None:
             self._rec_every = 0
         else:
@@ -278,6 +286,8 @@ class Simulator:
         self._peaks[:, 0] = -np.inf
         self._peaks[:, 2] = np.inf
         self._chunks: list[np.ndarray] = []
+        self._series: np.ndarray | None = None  # record_channels="series": one buffer, rows [:_used]
+        self._used = 0
         self._out = np.zeros((1, lay.n_ch))
         self._hist = I.new_hist(n)  # the fast integrator's error control, carried between calls
         self._work = np.zeros(I.N_STATS)
@@ -356,7 +366,7 @@ class Simulator:
         while True:
             m = left if self.integrator == "fast" else min(left, RK4_CHUNK_STEPS)
             rec_rows = (m // self._rec_every + 2) if self._rec_every else 1
-            rec = np.empty((rec_rows, self.layout.n_ch))
+            rec = self._series_room(rec_rows) if self._rec_columns is not None else np.empty((rec_rows, self._rec_width))
             self._z[Z_NREC] = 0
             if self.integrator == "fast":
                 done = self._k.advance_fast(self._x, self._z, self._u, m, self._step, self.step_s, self._p, rec,
@@ -366,7 +376,9 @@ class Simulator:
                 done = self._k.advance(self._x, self._z, self._u, m, self._step, self.step_s, self._p, rec,
                                        self._rec_every, self._peaks, self._out)
             rows = int(self._z[Z_NREC])
-            if self._rec_every and rows > 0:
+            if self._rec_columns is not None:
+                self._used += rows if self._rec_every else 0
+            elif self._rec_every and rows > 0:
                 # keep the buffer itself when it is (nearly) full; copy only small tails
                 self._chunks.append(rec[:rows] if rows >= rec.shape[0] - 2 else rec[:rows].copy())
             self._step += done
@@ -386,6 +398,20 @@ class Simulator:
                     f"{I.H_MIN_S * 1e6:g} us sub-steps: sustained clutch stick-slip (judder, repeated "
                     f"re-slips) and extreme element values are outside what it handles; use --integrator rk4")
             raise rk4_diverged(self.time_s, self.params, self.initial.gear, self.step_s)
+
+    def _series_room(self, rows: int) -> np.ndarray:
+        """Room for ``rows`` more series rows: the rest of the one buffer, grown (the rows so far
+        copied over) when too small; a history is then that buffer's rows, joined from nothing
+        (a sweep's run is two calls: to the pedal release, to the end)."""
+        buf, used = self._series, self._used
+        if not self._rec_every:
+            return np.empty((1, self._rec_width))
+        if buf is None or used + rows > buf.shape[0]:
+            grown = np.empty((used + rows, self._rec_width))
+            if used:
+                grown[:used] = buf[:used]
+            self._series = buf = grown
+        return buf[used:]  # C-contiguous: whole rows
 
     # -- outputs -------------------------------------------------------------------------
     def hub_values(self) -> tuple[float, float, float, float, float]:
@@ -446,11 +472,15 @@ class Simulator:
         """Everything recorded so far (needs ``record_interval_s``)."""
         if not self._rec_every:
             raise RuntimeError("this Simulator was built without record_interval_s")
-        if len(self._chunks) > 1:
-            self._chunks = [np.concatenate(self._chunks)]  # later calls need not join again
-        data = self._chunks[0] if self._chunks else np.empty((0, self.layout.n_ch))
+        if self._rec_columns is not None:
+            data = self._series[:self._used] if self._series is not None else np.empty((0, self._rec_width))
+        else:
+            if len(self._chunks) > 1:
+                self._chunks = [np.concatenate(self._chunks)]  # later calls need not join again
+            data = self._chunks[0] if self._chunks else np.empty((0, self._rec_width))
         return History(
             data=data,
+            columns=self._rec_columns,
             peaks=self._peaks.copy(),
             lockup_time_s=float(self._z[Z_LOCK_T]) if self._z[Z_STUCK] > 0.5 else None,
             breakaways=int(self._z[Z_BREAKAWAY]),

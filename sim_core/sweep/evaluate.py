@@ -10,6 +10,7 @@ sends what fails its gate to rk4. A run records a time series only when an outpu
 """
 from __future__ import annotations
 
+import gc
 import math
 import os
 import socket
@@ -95,7 +96,9 @@ def simulate_case(case: Case, integrator: str, record: bool = True):
     outputs that need no time series, a History of just the two rows a recording would
     hold first and last (t = 0 and the last record time): the same peaks, lock-up,
     re-slips and end values without writing a row every step (a fast run spends ~15 % of
-    its time recording)."""
+    its time recording). Either records only the series channels (``layout.series_channels``:
+    time, speeds, coupling torques, energies, clutch temperatures), which every sweep output
+    is read off: the same values as a full recording, a third of the columns."""
     from ..batch import check_run, simulator_for
     from ..inputs import drive
     from ..simulator import check_step_s
@@ -107,7 +110,7 @@ def simulate_case(case: Case, integrator: str, record: bool = True):
         every = max(1, int(round(sc.record_interval_s / step)))
         last = (int(math.floor(sc.duration_s / step + 1e-9)) - 1) // every * every  # the last recorded step
         sc = sc.replace(record_interval_s=max(last, 1) * step)
-    sim = simulator_for(sc, case.params, step_s=step, integrator=integrator)
+    sim = simulator_for(sc, case.params, step_s=step, integrator=integrator, record_channels="series")
     drive(sim, sc.inputs(), sc.duration_s, output=False)
     return sim.history()
 
@@ -232,6 +235,16 @@ class Chunk:
 def evaluate_chunk(chunk: Chunk) -> list[dict[str, Any]]:
     """Run one chunk of variants (on a Dask worker): rows with variant, inputs, outputs,
     error, wall_s and worker."""
+    collecting = gc.isenabled()
+    gc.disable()  # the chunk's objects go by reference counting; a full collection scanned the
+    try:  # worker's ~180 000 objects (Dask's) several times a sweep: ~1.5 % of its time
+        return _evaluate_chunk(chunk)
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _evaluate_chunk(chunk: Chunk) -> list[dict[str, Any]]:
     job = chunk.job
     worker = f"{socket.gethostname()}:{os.getpid()}"
     if job.model == "ishigami":

@@ -143,9 +143,12 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = N
                           f"{'s' if n_workers != 1 else ''}; estimated {need.text()}", file=sys.stderr, flush=True)
                 store.begin()
                 cs = chunk_size or auto_chunk_size(spec, len(todo), n_workers, variant_cpu_s)
+                # fast/auto chunks sized by time: the last ones smaller, so the workers finish together
+                taper = n_workers if (n_workers > 1 and not chunk_size and spec.model == "driveline"
+                                      and spec.integrator != "rk4") else 0
                 t_run = time.perf_counter()
                 ran, failed = _submit_and_store(client, store, job, design, todo, cs, spec, kept, progress, stop,
-                                                window=IN_FLIGHT_PER_WORKER * n_workers)
+                                                window=IN_FLIGHT_PER_WORKER * n_workers, taper=taper)
                 run_wall = time.perf_counter() - t_run
             if not failed:
                 store.finish()
@@ -269,6 +272,18 @@ def auto_chunk_size(spec: SweepSpec, n_todo: int, n_workers: int, variant_s: flo
     return cs
 
 
+def chunk_bounds(n: int, cs: int, taper: int = 0) -> Iterator[tuple[int, int]]:
+    """(start, stop) of each chunk of ``n`` variants: ``cs`` each; with ``taper`` (the number
+    of workers) the chunks near the end shrink to what is left / (2 x taper), down to a
+    quarter of ``cs``: with whole chunks to the end one worker sat idle while the other ran
+    the last one (measured: 0.2 s of an 8.6 s, 640-variant sweep on 2 workers)."""
+    start = 0
+    while start < n:
+        size = cs if not taper else min(cs, max(math.ceil((n - start) / (2 * taper)), math.ceil(cs / 4)))
+        yield start, min(start + size, n)
+        start += size
+
+
 def _job(spec: SweepSpec, extra_overrides: dict | None) -> Job:
     if spec.model != "driveline":
         return Job(spec.model, spec.outputs, spec.integrator)
@@ -277,9 +292,9 @@ def _job(spec: SweepSpec, extra_overrides: dict | None) -> Job:
 
 def _submit_and_store(client, store: SweepStore, job: Job, design: Design, todo: np.ndarray, cs: int,
                       spec: SweepSpec, done_before: int, progress: bool, stop: threading.Event,
-                      window: int) -> tuple[int, list[str]]:
+                      window: int, taper: int = 0) -> tuple[int, list[str]]:
     """Chunks of ``todo`` made and submitted as the cluster takes them (at most ``window``
-    in flight), each finished one written to the store."""
+    in flight), each finished one written to the store; ``taper``: see :func:`chunk_bounds`."""
     from distributed import wait
 
     from ..progress import progress_bar
@@ -287,7 +302,7 @@ def _submit_and_store(client, store: SweepStore, job: Job, design: Design, todo:
     token = uuid.uuid4().hex[:8]
     attempts: dict[int, int] = {}
     size = design.size
-    slices = iter(range(0, len(todo), cs))
+    slices = chunk_bounds(len(todo), cs, taper)
 
     def submit(c: Chunk):
         first = c.variants[0][0]
@@ -300,10 +315,10 @@ def _submit_and_store(client, store: SweepStore, job: Job, design: Design, todo:
 
     def top_up() -> None:
         while len(pending) < window:
-            k = next(slices, None)
-            if k is None:
+            bounds = next(slices, None)
+            if bounds is None:
                 return
-            chunk = Chunk(job, tuple((int(i), design.row(int(i))) for i in todo[k:k + cs]))
+            chunk = Chunk(job, tuple((int(i), design.row(int(i))) for i in todo[bounds[0]:bounds[1]]))
             fut = submit(chunk)
             futures[fut] = chunk
             pending.add(fut)
@@ -407,7 +422,7 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 3
     (one single-threaded worker process per core, everything on 127.0.0.1). Reaching the
     scheduler and its first worker takes at most ``timeout_s`` and ends when ``stop`` is
     set (KeyboardInterrupt)."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     stop = stop or threading.Event()
     quiet = [logging.getLogger(n) for n in ("distributed", "tornado", "bokeh")]
@@ -428,12 +443,7 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 3
                 client.close()
                 raise
         else:
-            n = workers or os.cpu_count() or 1
-            # every listening socket on 127.0.0.1: the dashboards' HTTP servers too (with
-            # dashboard_address=None the scheduler's would still take 127.0.0.1:8787)
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0",
-                                   silence_logs=logging.ERROR)
+            cluster = local_cluster(workers or os.cpu_count() or 1)
             client = Client(cluster)
         try:
             if stop.is_set():
@@ -450,6 +460,18 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 3
     finally:
         for lg, lv in zip(quiet, levels):
             lg.setLevel(lv)
+
+
+def local_cluster(n_workers: int, scheduler_port: int = 0, dashboard_address: str = "127.0.0.1:0"):
+    """The embedded LocalCluster (bench/bench_sweep.py starts the same): ``n_workers``
+    single-threaded worker processes, every listening socket on 127.0.0.1 (the dashboards'
+    HTTP servers too: with dashboard_address=None the scheduler's would still take
+    127.0.0.1:8787)."""
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        scheduler_port=scheduler_port, dashboard_address=dashboard_address,
+                        worker_dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
 
 
 def _probe_scheduler(address: str, timeout_s: float, stop: threading.Event) -> dict:
