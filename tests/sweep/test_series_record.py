@@ -106,9 +106,9 @@ def test_replace_of_an_optional_section_present_in_the_set():
     from sim_core.thermal import with_thermal
 
     p = with_thermal(load_params(), facing_initial_c=100.0)
-    over = {"clutch_thermal.facing_j_per_k": 900.0, "clutch.mu_kinetic": 0.28}
+    over = {"clutch_thermal.facing_heat_capacity_j_per_k": 900.0, "clutch.mu_kinetic": 0.28}
     assert _outcome(lambda: p.replace(over)) == _outcome(lambda: _full_replace(p, over))
-    assert p.replace(over).clutch_thermal.facing_j_per_k == 900.0
+    assert p.replace(over).clutch_thermal.facing_heat_capacity_j_per_k == 900.0
 
 
 @pytest.mark.parametrize("n, cs, taper", [(640, 20, 2), (10_240, 36, 2), (640, 20, 0), (7, 20, 2), (1, 1, 2), (100, 13, 3)])
