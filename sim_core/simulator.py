@@ -369,9 +369,11 @@ class Simulator:
             rec = self._series_room(rec_rows) if self._rec_columns is not None else np.empty((rec_rows, self._rec_width))
             self._z[Z_NREC] = 0
             if self.integrator == "fast":
+                # every argument given: with defaults left out numba's dispatcher takes its slow
+                # path (typing each argument in Python), 0.18 ms a call against 1.6 us
                 done = self._k.advance_fast(self._x, self._z, self._u, m, self._step, self.step_s, self._p, rec,
                                             self._rec_every, self._peaks, self._out, self._work, self._hist,
-                                            FAST_CHUNK_SUBSTEPS)
+                                            FAST_CHUNK_SUBSTEPS, I.DEFAULT_ATOL_NM, I.DEFAULT_RTOL, I.DEFAULT_THETA)
             else:
                 done = self._k.advance(self._x, self._z, self._u, m, self._step, self.step_s, self._p, rec,
                                        self._rec_every, self._peaks, self._out)
