@@ -446,7 +446,7 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
 
 @njit(cache=True, error_model="numpy")
 def advance_fast(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, stats, hist, budget,
-                 atol_nm=DEFAULT_ATOL_NM, rtol=DEFAULT_RTOL, theta=DEFAULT_THETA):
+                 atol_nm, rtol, theta):
     """Advance ``n_steps`` macro steps of size ``h``; same contract as :func:`kernel.advance`
     (inputs held, records every ``rec_every`` macro steps, peaks at every sub-step,
     ``out_row`` = the final state). ``hist`` (:func:`new_hist` at the start of a run) carries
@@ -454,7 +454,9 @@ def advance_fast(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, 
     Returns the number of macro steps taken: fewer if the state diverged or a step could
     not be solved (``z[Z_DIVERGED]`` set), or once more than ``budget`` sub-steps were taken
     in this call (> 0; so a caller gets control back, e.g. to see Ctrl-C, however small the
-    sub-steps get)."""
+    sub-steps get). The error control (``atol_nm``, ``rtol``; ``DEFAULT_*`` above) and ``theta``
+    have no defaults on purpose: with an argument left out, numba's dispatcher types every
+    argument in Python on each call (0.18 ms against 1.6 us)."""
     nx = x.shape[0]
     k1 = np.empty(nx)
     xn = np.empty(nx)

@@ -20,6 +20,7 @@ description, for code that reads the reference layout.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,7 +107,7 @@ class Layout:
         except ValueError:
             raise KeyError(f"no channel {name!r} (have: {', '.join(self.channels)})") from None
 
-    @property
+    @functools.cached_property  # once per layout (a frozen dataclass keeps it in its __dict__)
     def series_channels(self) -> tuple[str, ...]:
         """The channels a run's outputs are read off (time, speeds, coupling torques, energies,
         clutch temperatures), in record order: what a sweep records (``Simulator(...,

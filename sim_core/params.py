@@ -351,17 +351,22 @@ class VehicleModel:
             # only the sections touched are taken apart and built again (the same checks and
             # messages; the rest is the same objects): a sweep variant's replace() cost a
             # third of its time deep-copying the untouched sections
-            raw = {h: copy.deepcopy(_plain(getattr(self, h))) for h in heads}
-            for key, value in overrides.items():
-                _set_dotted(raw, key, value, self.source)
-            model = dataclasses.replace(self, **{h: _build(type(getattr(self, h)), raw[h], h + ".", self.source)
-                                                 for h in heads})
-            _check_relations(model, self.source)
-            return model
-        raw = to_dict(self)
-        for key, value in overrides.items():
-            _set_dotted(raw, key, value, self.source)
-        return from_dict(raw, source=self.source)
+            return _rebuilt(self, overrides, heads)
+        return _rebuilt(self, overrides, None)
+
+
+def _rebuilt(model: VehicleModel, overrides: Mapping[str, Any], sections: set[str] | None) -> VehicleModel:
+    """``model`` with ``overrides`` applied to its plain form, built and checked again: only
+    the named ``sections`` (None: the whole parameter set, as loading a file does)."""
+    raw = to_dict(model) if sections is None else {h: to_dict(getattr(model, h)) for h in sections}
+    for key, value in overrides.items():
+        _set_dotted(raw, key, value, model.source)
+    if sections is None:
+        return from_dict(raw, source=model.source)
+    new = dataclasses.replace(model, **{h: _build(type(getattr(model, h)), raw[h], h + ".", model.source)
+                                        for h in sections})
+    _check_relations(new, model.source)
+    return new
 
 
 # --- loading --------------------------------------------------------------------------

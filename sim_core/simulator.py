@@ -402,14 +402,16 @@ class Simulator:
             raise rk4_diverged(self.time_s, self.params, self.initial.gear, self.step_s)
 
     def _series_room(self, rows: int) -> np.ndarray:
-        """Room for ``rows`` more series rows: the rest of the one buffer, grown (the rows so far
-        copied over) when too small; a history is then that buffer's rows, joined from nothing
-        (a sweep's run is two calls: to the pedal release, to the end)."""
+        """Room for ``rows`` more series rows: the rest of the one buffer, grown when too small
+        (to twice its size at least, so a run of many calls copies each row O(1) times); a
+        history is then that buffer's rows [:_used], joined from nothing (a sweep's run is two
+        calls: to the pedal release, to the end)."""
         buf, used = self._series, self._used
         if not self._rec_every:
             return np.empty((1, self._rec_width))
         if buf is None or used + rows > buf.shape[0]:
-            grown = np.empty((used + rows, self._rec_width))
+            size = used + rows if buf is None else max(used + rows, 2 * buf.shape[0])
+            grown = np.empty((size, self._rec_width))
             if used:
                 grown[:used] = buf[:used]
             self._series = buf = grown

@@ -157,3 +157,28 @@ def test_a_series_run_in_several_calls_keeps_one_buffer_and_every_row():
     for name in series.channels:
         assert np.array_equal(series.channel(name), full.channel(name)), name
     assert np.array_equal(early.data, early_copy)
+
+
+@pytest.mark.parametrize("integrator", ["fast", "rk4"])
+def test_a_series_run_of_many_calls_equals_one_call_and_grows_its_buffer_geometrically(integrator):
+    """A run advanced in 200 short calls records the same rows as one call, and its one series
+    buffer is grown a handful of times (doubling), not once a call (every row copied again
+    each time: quadratic in the run's length)."""
+    sc = load_scenario("snap_start").replace(duration_s=0.2)
+    p = load_params()
+
+    def sim():
+        return simulator_for(sc, p, step_s=check_step_s(None, integrator), integrator=integrator,
+                             record_channels="series")
+
+    one = sim()
+    one.advance_to(sc.duration_s, output=False)
+    many, grows, last = sim(), 0, None
+    for i in range(1, 201):
+        many.advance_to(sc.duration_s * i / 200, output=False)
+        grows += id(many._series) != last  # the old buffer is alive while the new one is made
+        last = id(many._series)
+    a, b = one.history(), many.history()
+    assert a.data.shape == b.data.shape and a.data.shape[0] > 150
+    assert np.array_equal(a.data, b.data)
+    assert grows <= 12, f"the series buffer was reallocated {grows} times in 200 calls"
