@@ -1,6 +1,8 @@
 """Batch runs: a scenario in, full time histories out, on the same kernel as live use."""
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 from .history import History
 from .inputs import InputHistory, drive
 from .params import VehicleModel, load_params
@@ -29,9 +31,9 @@ def initial_condition(scenario: Scenario, params: VehicleModel | None = None) ->
 
 def simulator_for(scenario: Scenario, params: VehicleModel | None = None, *,
                   step_s: float | None = None, record: bool = True, integrator: str = "rk4",
-                  record_channels: str = "all") -> Simulator:
+                  record_channels: str = "all", record_torques: Sequence[str] | None = None) -> Simulator:
     """A Simulator set up at the scenario's start (pedal down, engine held or idling);
-    ``record_channels``: as the Simulator's ("series": what a sweep reads)."""
+    ``record_channels``, ``record_torques``: as the Simulator's ("series": what a sweep reads)."""
     from .impact import with_kerb
 
     params = with_kerb(params if params is not None else load_params(), scenario)
@@ -43,6 +45,7 @@ def simulator_for(scenario: Scenario, params: VehicleModel | None = None, *,
         record_interval_s=scenario.record_interval_s if record else None,
         integrator=integrator,
         record_channels=record_channels,
+        record_torques=record_torques,
     )
 
 

@@ -303,6 +303,52 @@ class Scalar:
 
     def record(self) -> str:
         """One record row from the state, the first stage's derivative, torques and aux."""
+        lay = self.lay
+        rows = self.record_rows()
+        series = lay.series_channels  # a sweep's narrower buffer: the same values, fewer columns
+        if set(rows) != set(lay.channels) or len(series) >= lay.n_ch:  # the width tells the two apart
+            raise RuntimeError("codegen: the record row does not match the layout's channels")
+        L = [JIT, "def record(rec, row, t, x, k1, p, elem_t, aux):",
+             '    """One row of every channel (layout.Layout.channels) at time t; into a buffer of',
+             f'    {len(series)} columns only layout.Layout.series_channels (what a sweep reads)."""',
+             f"    if rec.shape[1] == {len(series)}:"]
+        L += [f"        rec[row, {j}] = {rows[name]}" for j, name in enumerate(series)]
+        L += ["        return"]
+        L += [f"    rec[row, {lay.channel(name)}] = {expr}" for name, expr in rows.items()]
+        return "\n".join(L)
+
+    def picked(self) -> str:
+        """A record of the series channels that evaluates only the coupling torques a run
+        asked for (Simulator(record_torques=...)): ``coupling_torques``, the couplings' lines
+        of ``deriv`` each behind its flag, and ``record_picked``, the series row written into
+        the columns ``perm`` names (the kept channels first, so a history is a view of them).
+        A sweep whose outputs read one torque series skips the rest of the right-hand side at
+        every record (about half of what recording cost a fast run)."""
+        d, lay = self.d, self.lay
+        n = d.n_dof
+        L = [JIT, "def coupling_torques(x, p, elem_t, want):",
+             '    """elem_t[i]: the torque of coupling i where want[i] (the same line as deriv\'s), NaN',
+             '    elsewhere."""']
+        L += [f"    f{i} = x[{i}]" for i in range(n)]
+        L += [f"    w{i} = x[{n + i}]" for i in range(n)]
+        L += self.tables()
+        L += [f"    r_{e.name} = {_p(lay, e.name, 'ratio')}" for e in self.cs if e.geared]
+        for i, e in enumerate(self.cs):
+            L += [f"    if want[{i}]:", f"        {self.coupling(e)}  # {e.name}", f"        elem_t[{i}] = t_{e.name}",
+                  "    else:", f"        elem_t[{i}] = np.nan"]
+        rows = self.record_rows()
+        R = [JIT, "def record_picked(rec, row, t, x, p, elem_t, perm):",
+             '    """The series channels (layout.Layout.series_channels) of time t, channel j into column',
+             '    perm[j]: from the state and the coupling torques alone."""']
+        for j, name in enumerate(lay.series_channels):
+            expr = rows[name].split("  #")[0]
+            if "k1[" in expr or "aux[" in expr:
+                raise RuntimeError(f"codegen: series channel {name} needs the whole right-hand side ({expr})")
+            R.append(f"    rec[row, perm[{j}]] = {rows[name]}")
+        return "\n".join(L) + "\n\n\n" + "\n".join(R)
+
+    def record_rows(self) -> dict[str, str]:
+        """Every channel's expression (and the element's name as a comment), in record order."""
         d, lay = self.d, self.lay
         n = d.n_dof
         rows: dict[str, str] = {}  # channel -> its line's right-hand side (and the element's name)
@@ -362,17 +408,7 @@ class Scalar:
         if th is not None:
             for name, rise, start in zip(THERMAL_CHANNELS, THERMAL_STATES, ("facing", "pressure_plate", "flywheel")):
                 put(name, f"{_p(lay, th.name, start + '_initial_c')} + x[{lay.state(rise)}]", th.name)
-        series = lay.series_channels  # a sweep's narrower buffer: the same values, fewer columns
-        if set(rows) != set(lay.channels) or len(series) >= lay.n_ch:  # the width tells the two apart
-            raise RuntimeError("codegen: the record row does not match the layout's channels")
-        L = [JIT, "def record(rec, row, t, x, k1, p, elem_t, aux):",
-             '    """One row of every channel (layout.Layout.channels) at time t; into a buffer of',
-             f'    {len(series)} columns only layout.Layout.series_channels (what a sweep reads)."""',
-             f"    if rec.shape[1] == {len(series)}:"]
-        L += [f"        rec[row, {j}] = {rows[name]}" for j, name in enumerate(series)]
-        L += ["        return"]
-        L += [f"    rec[row, {lay.channel(name)}] = {expr}" for name, expr in rows.items()]
-        return "\n".join(L)
+        return rows
 
     def clamp_target(self) -> str:
         lay, cl = self.lay, self.d.clutch
@@ -459,7 +495,7 @@ def scalar_source(desc: Description) -> str:
     parts = [HEADER.format(summary=summary(desc), sources=SOURCES_HASH), _constants_text(constants(desc, lay)),
              g.clamp_target(), g.deriv(), g.record(), _template("rk4")]
     if fast_refusal(desc) is None and TEMPLATES["fast"][1]:
-        parts += [implicit_source(desc, lay), _template("fast")]
+        parts += [g.picked(), implicit_source(desc, lay), _template("fast")]
     return "\n\n\n".join(parts) + "\n"
 
 

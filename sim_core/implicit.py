@@ -53,7 +53,7 @@ NW_DELTA = N_NW = 0
 ERR_CPL = ERR_A = ERR_B = ERR_R = ERR_K = ERR_C = ()
 engine_at = governor_demand_at = governor_integrates_at = kinetic_mu_at = road_at = None
 couplings_state = couplings_start = newton_residual = newton_update = couplings_linear = couplings_end = book_losses = None
-deriv = record = bookkeeping = clamp_target_n = None
+deriv = record = bookkeeping = clamp_target_n = coupling_torques = record_picked = None
 
 MAX_NEWTON = 12
 E_TOL = 1e-7  # Newton tolerance: work of the residual torques over one step [J] (<< 1e-4 of a run's engine work)
@@ -446,7 +446,7 @@ def _macro_step(x, xn, h, F0, target, rate, throttle, p, theta, t0, z, peaks, hi
 
 @njit(cache=True, error_model="numpy")
 def advance_fast(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, stats, hist, budget,
-                 atol_nm, rtol, theta):
+                 atol_nm, rtol, theta, perm, want):
     """Advance ``n_steps`` macro steps of size ``h``; same contract as :func:`kernel.advance`
     (inputs held, records every ``rec_every`` macro steps, peaks at every sub-step,
     ``out_row`` = the final state). ``hist`` (:func:`new_hist` at the start of a run) carries
@@ -456,7 +456,9 @@ def advance_fast(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, 
     in this call (> 0; so a caller gets control back, e.g. to see Ctrl-C, however small the
     sub-steps get). The error control (``atol_nm``, ``rtol``; ``DEFAULT_*`` above) and ``theta``
     have no defaults on purpose: with an argument left out, numba's dispatcher types every
-    argument in Python on each call (0.18 ms against 1.6 us)."""
+    argument in Python on each call (0.18 ms against 1.6 us). ``perm`` empty: every record row
+    from the whole right-hand side (``record``); else a series row (``record_picked``: channel j
+    into column perm[j]) with only the torques of the couplings ``want`` flags evaluated."""
     nx = x.shape[0]
     k1 = np.empty(nx)
     xn = np.empty(nx)
@@ -482,6 +484,7 @@ def advance_fast(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, 
     rate = p[P_CLUTCH_RATE_N_PER_S]
 
     substeps0 = stats[ST_SUBSTEPS]
+    picked = perm.shape[0]
     done = n_steps
     for s in range(n_steps):
         step = step0 + s
@@ -489,12 +492,18 @@ def advance_fast(x, z, u, n_steps, step0, h, p, rec, rec_every, peaks, out_row, 
         F = z[Z_CLAMP]
         if step == 0 or (rec_every > 0 and step % rec_every == 0 and int(z[Z_NREC]) < rec.shape[0]):
             # the state with the RK4 kernel's output definitions
-            deriv(x, k1, F, throttle, p, elem_t, aux)
+            if step == 0 or picked == 0:
+                deriv(x, k1, F, throttle, p, elem_t, aux)
+            else:
+                coupling_torques(x, p, elem_t, want)
             if step == 0:
                 bookkeeping(z, peaks, elem_t, aux, t)
             if rec_every > 0 and step % rec_every == 0 and int(z[Z_NREC]) < rec.shape[0]:
                 row = int(z[Z_NREC])
-                record(rec, row, t, x, k1, p, elem_t, aux)
+                if picked:
+                    record_picked(rec, row, t, x, p, elem_t, perm)
+                else:
+                    record(rec, row, t, x, k1, p, elem_t, aux)
                 z[Z_NREC] = row + 1
         ok = _macro_step(x, xn, h, F, target, rate, throttle, p, theta, t, z, peaks, hist, atol_nm, rtol,
                          sub_aux, v1, d0, nu0, jv, mh, pred, slopes, nw, sub_t, stats,

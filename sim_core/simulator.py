@@ -13,6 +13,7 @@ pacing by a clock never drifts from it.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -206,6 +207,9 @@ class Simulator:
     ``record_channels="series"``: record only ``layout.series_channels`` (time, speeds,
     coupling torques, energies, clutch temperatures: what a sweep's outputs are read off),
     the same values in a buffer of a third of the width; ``history()`` names its columns.
+    ``record_torques`` (with ``"series"``): of the couplings' torques, only these couplings'
+    (names; None: every one): the fast integrator then evaluates just those laws at a record,
+    not the whole right-hand side; the other torque channels are not in the history.
     """
 
     def __init__(
@@ -219,6 +223,7 @@ class Simulator:
         record_interval_s: float | None = None,
         integrator: str = "rk4",
         record_channels: str = "all",
+        record_torques: Sequence[str] | None = None,
     ) -> None:
         self.params = params if params is not None else load_params()
         self.initial = initial
@@ -255,6 +260,12 @@ class Simulator:
             raise ValueError(f"record_channels must be 'all' or 'series', got {record_channels!r}")
         self._rec_columns = lay.series_channels if record_channels == "series" else None
         self._rec_width = lay.n_ch if self._rec_columns is None else len(self._rec_columns)
+        # record_torques: the series row in an order with the kept channels first (perm: series
+        # channel j -> buffer column); the fast kernel writes it so, RK4's rows are picked after
+        self._perm = self._want = np.zeros(0, dtype=np.int64)
+        self._keep: np.ndarray | None = None
+        if record_torques is not None:
+            self._pick_torques(record_channels, record_torques)
         if record_interval_s is None:
             self._rec_every = 0
         else:
@@ -373,7 +384,8 @@ class Simulator:
                 # path (typing each argument in Python), 0.18 ms a call against 1.6 us
                 done = self._k.advance_fast(self._x, self._z, self._u, m, self._step, self.step_s, self._p, rec,
                                             self._rec_every, self._peaks, self._out, self._work, self._hist,
-                                            FAST_CHUNK_SUBSTEPS, I.DEFAULT_ATOL_NM, I.DEFAULT_RTOL, I.DEFAULT_THETA)
+                                            FAST_CHUNK_SUBSTEPS, I.DEFAULT_ATOL_NM, I.DEFAULT_RTOL, I.DEFAULT_THETA,
+                                            self._perm, self._want)
             else:
                 done = self._k.advance(self._x, self._z, self._u, m, self._step, self.step_s, self._p, rec,
                                        self._rec_every, self._peaks, self._out)
@@ -400,6 +412,26 @@ class Simulator:
                     f"{I.H_MIN_S * 1e6:g} us sub-steps: sustained clutch stick-slip (judder, repeated "
                     f"re-slips) and extreme element values are outside what it handles; use --integrator rk4")
             raise rk4_diverged(self.time_s, self.params, self.initial.gear, self.step_s)
+
+    def _pick_torques(self, record_channels: str, names: Sequence[str]) -> None:
+        lay = self.layout
+        if record_channels != "series":
+            raise ValueError("record_torques needs record_channels='series'")
+        if isinstance(names, str) or not all(isinstance(n, str) for n in names):
+            raise ValueError(f"record_torques must be a list of coupling names, got {names!r}")
+        unknown = [n for n in names if n not in lay.coupling_names]
+        if unknown:
+            raise ValueError(f"record_torques: no coupling {unknown[0]!r} (couplings: {', '.join(lay.coupling_names)})")
+        dropped = {f"torque_{c}_nm" for c in lay.coupling_names if c not in names}
+        series = lay.series_channels
+        kept = tuple(c for c in series if c not in dropped)
+        order = kept + tuple(c for c in series if c in dropped)
+        self._rec_columns = kept
+        if self.integrator == "fast":
+            self._perm = np.array([order.index(c) for c in series], dtype=np.int64)
+            self._want = np.array([c in names for c in lay.coupling_names], dtype=np.int64)
+        else:  # RK4 evaluates every torque at every step anyway: its series rows, picked in history()
+            self._keep = np.array([series.index(c) for c in kept], dtype=np.int64)
 
     def _series_room(self, rows: int) -> np.ndarray:
         """Room for ``rows`` more series rows: the rest of the one buffer, grown when too small
@@ -478,6 +510,10 @@ class Simulator:
             raise RuntimeError("this Simulator was built without record_interval_s")
         if self._rec_columns is not None:
             data = self._series[:self._used] if self._series is not None else np.empty((0, self._rec_width))
+            if self._keep is not None:
+                data = data[:, self._keep]
+            elif self._perm.shape[0]:
+                data = data[:, :len(self._rec_columns)]  # a view: the kernel wrote the kept columns first
         else:
             if len(self._chunks) > 1:
                 self._chunks = [np.concatenate(self._chunks)]  # later calls need not join again

@@ -35,6 +35,12 @@ def needs_history(outputs: Sequence[str]) -> bool:
                                                            o.endswith(".peak_c")) for o in outputs)
 
 
+def series_torques(outputs: Sequence[str]) -> tuple[str, ...]:
+    """The couplings whose torque series the outputs read (durability, ring and FFT
+    frequencies of an element): a run records those torques and no other."""
+    return tuple(sorted({o.split(".")[1] for o in outputs if o.partition(".")[0] in SERIES_OUTPUTS}))
+
+
 def collect_outputs(h, names: Sequence[str]) -> dict[str, float]:
     """The requested outputs of one run (only what is asked for is computed: the
     frequencies and rainflow counts cost more than the peaks)."""
@@ -91,14 +97,16 @@ class Case:
     scenario: Scenario
 
 
-def simulate_case(case: Case, integrator: str, record: bool = True):
+def simulate_case(case: Case, integrator: str, record: bool = True, torques: Sequence[str] | None = None):
     """Run one case to its end: the History ``batch.simulate`` gives (``record``), or, for
     outputs that need no time series, a History of just the two rows a recording would
     hold first and last (t = 0 and the last record time): the same peaks, lock-up,
     re-slips and end values without writing a row every step (a fast run spends ~15 % of
     its time recording). Either records only the series channels (``layout.series_channels``:
     time, speeds, coupling torques, energies, clutch temperatures), which every sweep output
-    is read off: the same values as a full recording, a third of the columns."""
+    is read off: the same values as a full recording, a third of the columns; of the coupling
+    torques only ``torques``' (names; None: all), which spares the fast integrator the rest of
+    the right-hand side at every record."""
     from ..batch import check_run, simulator_for
     from ..inputs import drive
     from ..simulator import check_step_s
@@ -110,7 +118,8 @@ def simulate_case(case: Case, integrator: str, record: bool = True):
         every = max(1, int(round(sc.record_interval_s / step)))
         last = (int(math.floor(sc.duration_s / step + 1e-9)) - 1) // every * every  # the last recorded step
         sc = sc.replace(record_interval_s=max(last, 1) * step)
-    sim = simulator_for(sc, case.params, step_s=step, integrator=integrator, record_channels="series")
+    sim = simulator_for(sc, case.params, step_s=step, integrator=integrator, record_channels="series",
+                        record_torques=torques)
     drive(sim, sc.inputs(), sc.duration_s, output=False)
     return sim.history()
 
@@ -129,7 +138,7 @@ def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str 
 
     if integrator not in INTEGRATORS + ("auto",):
         raise ValueError(f"integrator {integrator!r} is not available (have: {', '.join(INTEGRATORS)}, auto)")
-    record = needs_history(outputs)
+    record, torques = needs_history(outputs), series_torques(outputs)
     notes: dict[int, str] = {}
     if integrator == "auto":
         outside = outside_gate(outputs)
@@ -146,7 +155,7 @@ def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str 
                 continue
             t0 = time.perf_counter()
             try:
-                h = simulate_case(case, "fast", record)
+                h = simulate_case(case, "fast", record, torques)
             except SimulationDiverged as exc:
                 if integrator == "auto":  # its first clause: where and how it gave up
                     notes[case.index], tried[case.index] = str(exc).split(":")[0], time.perf_counter() - t0
@@ -164,7 +173,7 @@ def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str 
         if case.index not in rows:
             t0 = time.perf_counter()
             try:
-                h = simulate_case(case, "rk4", record)
+                h = simulate_case(case, "rk4", record, torques)
             except (SimulationDiverged, ParameterError, ValueError) as exc:
                 h = exc
             rows[case.index] = _row(case, h, outputs, time.perf_counter() - t0, "rk4")
