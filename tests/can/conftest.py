@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import os
 import socket
 import subprocess
 import sys
@@ -20,7 +21,11 @@ REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 PY = sys.executable
-PORTS = range(54700, 54800)  # this port range
+# this port range; the workers of a parallel run (./test.sh) take every n-th port
+# each, so that two never probe the same free port at once and both start a server on it
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+_WORKER = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:])
+PORTS = range(54700 + _WORKER, 54800, _WORKERS)
 _port_iter = itertools.cycle(PORTS)
 
 
