@@ -14,7 +14,6 @@ first compiles it itself, as without it.
 from __future__ import annotations
 
 import fcntl
-import os
 import sys
 import time
 
@@ -52,7 +51,6 @@ def main(argv: list[str]) -> int:
         locks[kind] = open(f"{folder}/{kind}.lock", "w")
         fcntl.flock(locks[kind], fcntl.LOCK_EX)
     print("locked", flush=True)  # the parent goes on only once the locks are held
-    os.nice(5)  # behind the tests' own processes (the ROS nodes keep their real time)
     if "rk4" not in kinds:
         with open(f"{folder}/rk4.lock") as rk4:
             fcntl.flock(rk4, fcntl.LOCK_SH)
