@@ -20,6 +20,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -105,6 +106,26 @@ def pytest_unconfigure(config):
 
 
 _waited: set[str] = set()
+WARMUP_WAIT_S = 1200.0  # a hang guard: past it the test goes on and compiles what it needs itself
+
+
+def _wait_unlocked(path: str) -> None:
+    """Until the warm-up holding the exclusive lock on ``path`` lets go (a shared lock)."""
+    end = time.monotonic() + WARMUP_WAIT_S
+    try:
+        with open(path) as lock:
+            while True:
+                try:
+                    fcntl.flock(lock, fcntl.LOCK_SH | fcntl.LOCK_NB)
+                    return
+                except BlockingIOError:
+                    if time.monotonic() > end:
+                        print(f"\nkernel warm-up: {path} still locked after {WARMUP_WAIT_S:.0f} s: going on",
+                              file=sys.stderr)
+                        return
+                    time.sleep(0.2)
+    except FileNotFoundError:  # a pytest started by a test of this run, after the run's end
+        pass
 
 
 @pytest.fixture(autouse=True)
@@ -117,10 +138,6 @@ def _reference_kernels_compiled(request):
             kind, path = item.split("=", 1)
             if kind in _waited or (rk4_only and kind != "rk4"):
                 continue
-            try:
-                with open(path) as lock:
-                    fcntl.flock(lock, fcntl.LOCK_SH)  # blocks while the warm-up holds it
-            except FileNotFoundError:  # a run of pytest started from a test of this one, ended
-                pass
+            _wait_unlocked(path)
             _waited.add(kind)
     yield
