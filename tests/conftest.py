@@ -51,11 +51,11 @@ def pytest_collection_modifyitems(session, config, items):
     items.sort(key=lambda item: rank.get(item.nodeid.split("::", 1)[0], first))
 
 
-# files whose tests (and the processes they start: ROS nodes run RK4) need no other
-# reference kernel than RK4: they start once it is compiled, beside the other compiles
-# (test_absorbers compiles topologies of its own, 2 min of CPU, beside the warm-up)
-RK4_ONLY_FILES = ("tests/ros/test_node.py", "tests/ros/test_rig.py", "tests/ros/test_packaging.py",
-                  "tests/sim/test_absorbers.py")
+# files that need no other reference kernel than RK4 and start once it is compiled, beside
+# the other compiles (test_absorbers compiles topologies of its own, 2 min of CPU). Not the
+# ROS files: their nodes, started amid three compiles on two cores, missed their discovery
+# window (a renamed node ran on instead of refusing: test_second_node_of_the_same_name...)
+RK4_ONLY_FILES = ("tests/sim/test_absorbers.py",)
 _WARMUP_ENV = "DRIVELINE_TEST_WARMUP_LOCKS"  # "kind=lockfile,..." for the workers
 _warmups: list[tuple[str, subprocess.Popen, Path]] = []
 
