@@ -466,17 +466,32 @@ class DrivelineNode(LifecycleNode):
             ticks, sim_s, over, late = ticks + st.ticks, self.live.sim.time_s, over + st.overruns, late + st.late_ticks
         return f"{ticks} ticks, simulated {sim_s:.3f} s, {over} overruns, {late} late ticks"
 
-    def close(self) -> bool:
-        """Stop the worker and release; False if the worker did not stop (then the node must
-        not be destroyed under it: the process exits without that)."""
+    def close(self, executor=None) -> bool:
+        """Stop the worker, shut the executor down, release; False if the worker did not stop
+        (then the node must not be destroyed under it: the process exits without that).
+
+        The executor goes first, as in rclpy's examples: after serving a callback its wait
+        generator stays suspended inside ``with`` every entity's handle (the context's too),
+        and rclpy defers destroying a handle in use. Without ``executor.shutdown()`` the node
+        was never destroyed, its DDS participant lived on to the C++ static destructors of
+        exit(), which ran while rmw's graph-listener thread still used it: SIGABRT
+        (malloc_consolidate) or SIGSEGV in about 1 exit in 30 under load."""
         self._finished.set()
         if self.worker is not None:
             self.worker.join(10.0)
             if self.worker.alive():
                 return False
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
         self._release()
         self.gcctl.stop()
         return True
+
+    def destroy_node(self) -> None:
+        """rclpy's LifecycleNode.destroy_node (Jazzy 7.1) leaves its state machine, which holds
+        the rcl node: the node, and the process's DDS participant, then lived until exit."""
+        super().destroy_node()
+        self._state_machine.destroy_when_not_in_use()
 
     def _write_trace(self) -> None:
         if self._trace is not None:
@@ -651,7 +666,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # RCLError: bad --ros-args; its first line says what
         print(f"driveline_node: error: {_first_line(exc)}", file=sys.stderr)
         return 2
-    node = None
+    node = executor = None
     code = 0
     try:
         try:
@@ -683,7 +698,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if node is not None:
             try:
-                stopped = node.close()
+                stopped = node.close(executor)
                 if node.worker is not None:  # it started
                     print(f"driveline_node: shut down after {node.summary()}", file=sys.stderr, flush=True)
                 if not stopped:  # destroying the node under a running thread would crash the process
@@ -699,6 +714,11 @@ def main(argv: list[str] | None = None) -> int:
         except Exception as exc:
             print(f"driveline_node: during shutdown: {exc!r}", file=sys.stderr, flush=True)
         signals.ignore()
+        left = scheduling.participant_threads()
+        if left:  # something still holds the node: exit() then destroys its participant under rmw's
+            # own threads, which crashed the process (see DrivelineNode.close): say so, it is a bug
+            print(f"driveline_node: warning: the DDS participant outlived the node ({len(left)} middleware "
+                  f"threads: {', '.join(sorted(set(left.values())))})", file=sys.stderr, flush=True)
     return code
 
 

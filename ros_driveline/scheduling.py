@@ -23,8 +23,9 @@ def _fifo(tid: int, prio: int) -> str | None:
         return getattr(exc, "strerror", None) or str(exc)
 
 
-def _dds_receive_threads() -> list[int]:
-    out = []
+def threads_named(prefixes: tuple[str, ...]) -> dict[int, str]:
+    """This process's threads whose name starts with one of ``prefixes``: {tid: name}."""
+    out = {}
     try:
         tids = os.listdir("/proc/self/task")
     except OSError:
@@ -32,11 +33,23 @@ def _dds_receive_threads() -> list[int]:
     for tid in tids:
         try:
             with open(f"/proc/self/task/{tid}/comm") as f:
-                if f.read().strip().startswith(DDS_RECEIVE_PREFIXES):
-                    out.append(int(tid))
-        except (OSError, ValueError):
+                name = f.read().strip()
+        except OSError:
             continue
+        if name.startswith(prefixes):
+            out[int(tid)] = name
     return out
+
+
+def participant_threads() -> dict[int, str]:
+    """Fast DDS's threads of a live DomainParticipant (receive, events, flow control); none
+    once every node of the process is destroyed. The shared-memory watchdog (``dds.shm.wdog``)
+    is process-wide and stays until exit."""
+    return {t: n for t, n in threads_named(("dds.",)).items() if n != "dds.shm.wdog"}
+
+
+def _dds_receive_threads() -> list[int]:
+    return list(threads_named(DDS_RECEIVE_PREFIXES))
 
 
 def apply(prio: int, pacing_tid: int, main_tid: int) -> tuple[dict[str, str], str]:
