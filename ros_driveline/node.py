@@ -68,7 +68,9 @@ ERROR = TransitionCallbackReturn.ERROR
 FRAME_LEFT, FRAME_RIGHT = "wheel_front_left", "wheel_front_right"
 OWN_TOPICS = ("wheel_torque/left", "wheel_torque/right")  # only this node publishes these
 DIAG_TOPIC = "/diagnostics"  # absolute: the aggregator and rqt_robot_monitor read /diagnostics
-DISCOVERY_S = 3.0  # look for a duplicate until this long after creation (usually seen in < 1 s)
+DISCOVERY_S = 3.0  # look for a duplicate until this long after creation (usually seen in < 1 s) ...
+DISCOVERY_QUIET_S = 1.5  # ... and past it while the graph still fills in, until quiet this long ...
+DISCOVERY_MAX_S = 15.0  # ... but never longer than this after creation (single_source.startup_refusal)
 WARN_PERIOD_S = 1.0
 SWITCH_INTERVAL_S = 0.02  # sys.setswitchinterval: see main()
 
@@ -433,7 +435,8 @@ class DrivelineNode(LifecycleNode):
         own = [self.resolve_topic_name(t) for t in OWN_TOPICS]
         # at least a second of looking after configure: the simulator's build (kernel compile)
         # can outlast the discovery window on a fresh machine
-        refusal = startup_refusal(self, own, max(self._t_created + DISCOVERY_S, time.monotonic() + 1.0), mine)
+        refusal = startup_refusal(self, own, max(self._t_created + DISCOVERY_S, time.monotonic() + 1.0), mine,
+                                  quiet_s=DISCOVERY_QUIET_S, cap_monotonic=self._t_created + DISCOVERY_MAX_S)
         if refusal:
             raise StartupRefused(refusal)
         if self._finished.is_set():  # a signal during the start-up

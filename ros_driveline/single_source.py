@@ -46,16 +46,31 @@ def node_duplicates(node, own_topics: list[str], mine: int = 1) -> list[str]:
     return found
 
 
+def graph_snapshot(node) -> tuple:
+    """What discovery has shown this node so far: the nodes and the topics of the graph."""
+    return (tuple(sorted(node.get_node_names_and_namespaces())),
+            tuple(sorted(t for t, _types in node.get_topic_names_and_types())))
+
+
 def startup_refusal(node, own_topics: list[str], until_monotonic: float, mine: int = 1,
-                    settle_s: float = 0.5, sleep=None, clock=None) -> str | None:
-    """Look at the graph until ``until_monotonic``: the refusal line if another node of this
-    name or another publisher of ``own_topics`` shows up (after ``settle_s`` more, so that
-    it names everything the graph fills in: a publisher is often seen before its node)."""
+                    settle_s: float = 0.5, quiet_s: float = 1.5, cap_monotonic: float | None = None,
+                    sleep=None, clock=None) -> str | None:
+    """Look at the graph for another node of this name or another publisher of ``own_topics``:
+    the refusal line if one shows up (after ``settle_s`` more, so that it names everything the
+    graph fills in: a publisher is often seen before its node), else None.
+
+    Discovery has no "done" signal, so the look lasts until ``until_monotonic`` and, past it,
+    for as long as the graph is still filling in (until it has not changed for ``quiet_s``;
+    never past ``cap_monotonic``): a lone node starts after ``until_monotonic``, but on a loaded
+    machine, where the other participants' endpoints arrive over seconds, it does not start in
+    the middle of discovering them (a second node of the name was seen too late and ran on)."""
     import os
     import time
 
     sleep = sleep or time.sleep
     clock = clock or time.monotonic
+    cap = until_monotonic if cap_monotonic is None else max(cap_monotonic, until_monotonic)
+    seen, changed = graph_snapshot(node), clock()
     while True:
         found = node_duplicates(node, own_topics, mine)
         if found:
@@ -66,6 +81,10 @@ def startup_refusal(node, own_topics: list[str], until_monotonic: float, mine: i
             return (f"{'; '.join(found)} in ROS_DOMAIN_ID {os.environ.get('ROS_DOMAIN_ID', '0')}: another "
                     "driveline_node (or another source of its topics) is already running; refusing to run a "
                     "second one (stop it, or start this one in another namespace: --ros-args -r __ns:=/NS)")
-        if clock() >= until_monotonic:
+        now = clock()
+        snap = graph_snapshot(node)
+        if snap != seen:
+            seen, changed = snap, now
+        if now >= until_monotonic and (now - changed >= quiet_s or now >= cap):
             return None
         sleep(0.05)

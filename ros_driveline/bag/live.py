@@ -65,11 +65,12 @@ class _Ros:
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
         self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
 
     def start(self) -> None:
         def spin():
             try:
-                while self.ctx.ok():
+                while self.ctx.ok() and not self._stop.is_set():
                     self.executor.spin_once(timeout_sec=0.05)
             except Exception:  # noqa: BLE001 - context shut down under us
                 pass
@@ -78,15 +79,21 @@ class _Ros:
         self._thread.start()
 
     def close(self) -> None:
-        try:
-            self.ctx.try_shutdown()
-        except Exception:  # noqa: BLE001
-            pass
+        """The reverse of the set-up, as rclpy's examples: the spinning thread, the executor (its
+        wait may hold every entity's handle), the node (and so the DDS participant), the context."""
+        self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+            if self._thread.is_alive():  # never destroy under a spinning thread: wake it the hard way
+                self.ctx.try_shutdown()
+                self._thread.join(timeout=2.0)
         try:
             self.executor.shutdown(timeout_sec=0.5)
             self.node.destroy_node()
+        except Exception:  # noqa: BLE001
+            pass
+        try:
+            self.ctx.try_shutdown()
         except Exception:  # noqa: BLE001
             pass
 

@@ -116,6 +116,13 @@ class Proc:
             t.join(timeout=2.0)
         return rc
 
+    def exit_code(self, timeout: float) -> int:
+        """wait(), but a process still running after ``timeout`` fails with its output."""
+        try:
+            return self.wait(timeout)
+        except subprocess.TimeoutExpired:
+            raise AssertionError(f"{self.args} still running after {timeout} s:\n{self.stdout}\n{self.stderr}") from None
+
     def alive(self) -> bool:
         return self.p.poll() is None
 

@@ -190,6 +190,9 @@ def test_clean_shutdown_on_signal(start_node, sig):
     assert node.wait(timeout=10) == 0, node.stdout + node.stderr
     assert "shut down after" in node.stderr
     assert "Traceback" not in node.stderr and "Traceback" not in node.stdout
+    # the node took its DDS participant with it (else exit()'s destructors did, under rmw's
+    # threads: the SIGABRT/SIGSEGV at exit, 1 in ~30 under load; deterministic check here)
+    assert "participant outlived" not in node.stderr, node.stderr
 
 
 def test_divergence_is_an_error_state_not_a_crash(start_node, client, tmp_path):
@@ -499,14 +502,15 @@ def test_second_node_of_the_same_name_refuses_to_start(start_node, procs, client
     from .conftest import NODE_EXE
 
     second = procs.start([NODE_EXE, "--ros-args", "-p", "publish_rate_hz:=1000.0"])
-    assert second.wait(timeout=60) == 1, second.stderr
+    assert second.exit_code(timeout=60) == 1, second.stderr
     assert "2 nodes named /driveline_node" in second.stderr and "refusing to run" in second.stderr
     assert sum("refusing to run" in ln for ln in second.stderr.splitlines()) == 1, second.stderr
     assert "driveline_node ready" not in second.stderr and "Traceback" not in second.stderr
     assert first.alive()
     # another name in the same namespace would still publish on the same topics: refused too
     renamed = procs.start([NODE_EXE, "--ros-args", "-r", "__node:=driveline_node_b"])
-    assert renamed.wait(timeout=60) == 1 and "2 publishers on /wheel_torque/left" in renamed.stderr
+    assert renamed.exit_code(timeout=60) == 1 and "2 publishers on /wheel_torque/left" in renamed.stderr, \
+        renamed.stderr
     # in another namespace it runs beside the first one
     third = start_node("-r", "__ns:=/rig2")
     assert third.alive() and first.alive()
@@ -718,6 +722,7 @@ def test_lifecycle_transitions_through_the_services(start_node, client, procs):
     assert client.change_state("shutdown")
     assert node.wait(timeout=20) == 0, node.stderr
     assert "Traceback" not in node.stderr
+    assert "participant outlived" not in node.stderr, node.stderr  # see test_clean_shutdown_on_signal
 
 
 def test_outputs_reliable_with_qos_overrides(start_node, client):

@@ -471,3 +471,79 @@ def test_qos_override_problems():
     assert len(errors) == 2 and "depth = True" in errors[0] and "reliability = 'fast'" in errors[1], errors
     assert len(warnings) == 2 and "throttle.subscription.depth not applied" in warnings[0]
     assert "durability not applied" in warnings[1]
+
+
+class _FakeGraph:
+    """A node's view of the graph over (fake) time: events[i] = (t, nodes, topics, publishers
+    on the own topic) from time t on."""
+
+    def __init__(self, clock, events):
+        self.clock, self.events = clock, events
+
+    def _now(self):
+        return [e for e in self.events if e[0] <= self.clock.t][-1]
+
+    def get_name(self):
+        return "driveline_node"
+
+    def get_namespace(self):
+        return "/"
+
+    def get_fully_qualified_name(self):
+        return "/driveline_node"
+
+    def get_node_names_and_namespaces(self):
+        return [(n, "/") for n in self._now()[1]]
+
+    def get_topic_names_and_types(self):
+        return [(t, ["x"]) for t in self._now()[2]]
+
+    def count_publishers(self, topic):
+        return self._now()[3]
+
+
+class _FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+    def sleep(self, dt):
+        self.t += dt
+
+
+def _refusal(events, **kw):
+    from ros_driveline.single_source import startup_refusal
+
+    clock = _FakeClock()
+    node = _FakeGraph(clock, events)
+    out = startup_refusal(node, ["/wheel_torque/left"], kw.pop("until", 3.0), 1, sleep=clock.sleep, clock=clock,
+                          **kw)
+    return out, clock.t
+
+
+ME = ("driveline_node",)
+
+
+def test_startup_refusal_a_lone_node_starts_after_the_window():
+    out, t = _refusal([(0.0, ME, ("/wheel_torque/left",), 1)], quiet_s=1.5, cap_monotonic=15.0)
+    assert out is None and 3.0 <= t < 3.2
+
+
+def test_startup_refusal_waits_while_the_graph_fills_in():
+    """A loaded machine: other participants show up at 2.8 s, the duplicate's publisher at 4 s
+    (past the 3 s window): still refused, since the graph was still changing."""
+    events = [(0.0, ME, ("/wheel_torque/left",), 1), (2.8, ME + ("test_client",), ("/wheel_torque/left", "/rosout"), 1),
+              (4.0, ME + ("test_client", "driveline_node_b"), ("/wheel_torque/left", "/rosout"), 2)]
+    out, t = _refusal(events, quiet_s=1.5, cap_monotonic=15.0)
+    assert out is not None and "2 publishers on /wheel_torque/left" in out and 4.0 <= t < 4.7
+    # without the quiet rule (the node before): it ran on beside the other one
+    out, t = _refusal(events, quiet_s=0.0)
+    assert out is None and t < 3.1
+
+
+def test_startup_refusal_graph_that_never_settles_is_bounded():
+    events = [(i * 0.5, ME + tuple(f"n{j}" for j in range(i)), ("/wheel_torque/left",), 1) for i in range(100)]
+    out, t = _refusal(events, quiet_s=1.5, cap_monotonic=15.0)
+    assert out is None and 15.0 <= t < 15.2
