@@ -64,6 +64,8 @@ def _whole_suite(config) -> bool:
     want = os.environ.get("DRIVELINE_TEST_WARMUP", "")
     if want in ("0", "1"):
         return want == "1"
+    if config.option.collectonly:  # nothing runs: nothing to compile
+        return False
     return config.args_source == pytest.Config.ArgsSource.TESTPATHS
 
 
