@@ -671,7 +671,10 @@ def test_lifecycle_transitions_through_the_services(start_node, client, procs):
         assert not client.call(ChangeState, "/driveline_node/change_state", req).success
     assert not client.change_state("bogus")
     assert client.lifecycle_state() == "unconfigured"
-    assert "transition 3 is not possible from unconfigured (possible: configure [1], shutdown [5])" in node.stderr
+    # the node logs the refusal before it answers, but this process reads its stderr in another
+    # thread: wait for the line (on a loaded machine the answers overtook the reader, clone3 run)
+    node.wait_for("transition 3 is not possible from unconfigured (possible: configure [1], shutdown [5])",
+                  timeout=10)
     client.watch_diagnostics()
     got: list = []
     client.node.create_subscription(WrenchStamped, "wheel_torque/left", got.append, 1000)
