@@ -10,6 +10,7 @@ sends what fails its gate to rk4. A run records a time series only when an outpu
 """
 from __future__ import annotations
 
+import ctypes
 import gc
 import math
 import os
@@ -232,9 +233,37 @@ class Chunk:
     variants: tuple[tuple[int, dict[str, Any]], ...]  # (variant index, swept values)
 
 
+# glibc malloc settings of a process that runs sweep chunks (mallopt's parameter numbers). A Dask
+# nanny starts its worker with MALLOC_TRIM_THRESHOLD_=65536 (distributed.nanny.pre-spawn-environ),
+# which also pins the mmap threshold at 128 KiB: each variant's series buffer (2.4 MB for a 5 s
+# snap-start) was then a fresh mmap, 586 page faults a variant, 20 % more CPU on the worker than the
+# same chunk in a plain process (docs/sweeps.md). Blocks up to 32 MiB (glibc's largest threshold)
+# now come from the heap, and up to 64 MiB of freed heap stays for the next variant.
+MALLOC_SETTINGS = {"M_TRIM_THRESHOLD": (-1, 64 << 20), "M_MMAP_THRESHOLD": (-3, 32 << 20)}
+_malloc_pid: int | None = None  # the process whose allocator is set (a forked child sets its own)
+
+
+def keep_freed_blocks() -> bool:
+    """Apply :data:`MALLOC_SETTINGS` to this process, once; False where the C library has no
+    ``mallopt`` (not glibc) or refuses a setting: the sweep runs as before, only slower."""
+    global _malloc_pid
+    if _malloc_pid == os.getpid():
+        return True
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    mallopt.argtypes, mallopt.restype = (ctypes.c_int, ctypes.c_int), ctypes.c_int
+    if not all(mallopt(param, value) == 1 for param, value in MALLOC_SETTINGS.values()):
+        return False
+    _malloc_pid = os.getpid()
+    return True
+
+
 def evaluate_chunk(chunk: Chunk) -> list[dict[str, Any]]:
     """Run one chunk of variants (on a Dask worker): rows with variant, inputs, outputs,
     error, wall_s and worker."""
+    keep_freed_blocks()
     collecting = gc.isenabled()
     gc.disable()  # the chunk's objects go by reference counting; a full collection scanned the
     try:  # worker's ~180 000 objects (Dask's) several times a sweep: ~1.5 % of its time
@@ -285,6 +314,7 @@ def warm_up(job: Job) -> dict[str, Any]:
 
     from .provenance import sources_sha256
 
+    keep_freed_blocks()  # before the timed variant: the chunks run so
     if job.model == "ishigami":
         from .models import evaluate_ishigami
 

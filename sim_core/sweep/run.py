@@ -462,38 +462,16 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 3
             lg.setLevel(lv)
 
 
-# glibc malloc settings of the embedded workers. Dask's nanny starts every worker with
-# MALLOC_TRIM_THRESHOLD_=65536 (distributed.nanny.pre-spawn-environ), which also fixes the mmap
-# threshold at glibc's 128 KiB: each variant's series buffer (2.4 MB for a 5 s snap-start) was then
-# a fresh mmap, 586 page faults a variant, ~20 % more CPU than the same chunk in a plain process
-# (measured: docs/sweeps.md). Blocks up to 32 MiB (glibc's largest) come from the heap instead, and
-# up to 64 MiB of freed heap is kept per arena for the next variant.
-WORKER_MALLOC_ENV = {"MALLOC_MMAP_THRESHOLD_": str(32 << 20), "MALLOC_TRIM_THRESHOLD_": str(64 << 20)}
-
-
 def local_cluster(n_workers: int, scheduler_port: int = 0, dashboard_address: str = "127.0.0.1:0"):
     """The embedded LocalCluster (bench/bench_sweep.py starts the same): ``n_workers``
     single-threaded worker processes, every listening socket on 127.0.0.1 (the dashboards'
     HTTP servers too: with dashboard_address=None the scheduler's would still take
-    127.0.0.1:8787), started with :data:`WORKER_MALLOC_ENV`."""
-    import dask
+    127.0.0.1:8787)."""
     from distributed import LocalCluster
 
-    # the nanny takes these from the Dask configuration unless os.environ has them (it puts its
-    # own there before every start: an earlier default cluster of this process left 65536 behind)
-    saved = {k: os.environ.get(k) for k in WORKER_MALLOC_ENV}
-    os.environ.update(WORKER_MALLOC_ENV)
-    try:
-        with dask.config.set({f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in WORKER_MALLOC_ENV.items()}):
-            return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                scheduler_port=scheduler_port, dashboard_address=dashboard_address,
-                                worker_dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        scheduler_port=scheduler_port, dashboard_address=dashboard_address,
+                        worker_dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
 
 
 def _probe_scheduler(address: str, timeout_s: float, stop: threading.Event) -> dict:
