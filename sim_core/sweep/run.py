@@ -24,7 +24,6 @@ import math
 import os
 import shutil
 import sys
-import threading
 import time
 import uuid
 from dataclasses import asdict, dataclass, field
@@ -33,6 +32,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from ..stoprequest import StopRequest
 from .design import Design, build_design, expected_size
 from .evaluate import Chunk, Job, evaluate_chunk, warm_up
 from .provenance import sources_sha256
@@ -110,12 +110,13 @@ def base_identity(spec: SweepSpec, extra_overrides: dict | None) -> dict:
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, scheduler: str | None = None, workers: int | None = None,
               resume: bool = False, chunk_size: int | None = None, progress: bool = True,
               extra_overrides: dict | None = None, connect_timeout_s: float = 30.0,
-              stop: threading.Event | None = None, max_hours: float = 24.0) -> SweepOutcome:
-    """Run (or resume) a sweep. ``stop``: set it (e.g. from a signal handler) to end the sweep
+              stop: StopRequest | None = None, max_hours: float = 24.0) -> SweepOutcome:
+    """Run (or resume) a sweep. ``stop`` (a :class:`sim_core.stoprequest.StopRequest`; anything
+    with ``set``/``is_set`` will do): set it (e.g. from a signal handler) to end the sweep
     as Ctrl-C does, between two waits of the driver: raising from a signal handler inside
     Dask's own calls left the client half-way (a traceback, once a hang at close)."""
     t_start = time.perf_counter()
-    stop = stop or threading.Event()
+    stop = stop or StopRequest()
     out_dir = Path(out_dir)
     need = estimate_resources(spec, out_dir)
     need.refuse_if_too_big(out_dir)
@@ -291,7 +292,7 @@ def _job(spec: SweepSpec, extra_overrides: dict | None) -> Job:
 
 
 def _submit_and_store(client, store: SweepStore, job: Job, design: Design, todo: np.ndarray, cs: int,
-                      spec: SweepSpec, done_before: int, progress: bool, stop: threading.Event,
+                      spec: SweepSpec, done_before: int, progress: bool, stop: StopRequest,
                       window: int, taper: int = 0) -> tuple[int, list[str]]:
     """Chunks of ``todo`` made and submitted as the cluster takes them (at most ``window``
     in flight), each finished one written to the store; ``taper``: see :func:`chunk_bounds`."""
@@ -378,7 +379,7 @@ def _submit_and_store(client, store: SweepStore, job: Job, design: Design, todo:
     return ran, failed
 
 
-def _preflight(client, job: Job, stop: threading.Event) -> tuple[dict[str, str], float, float]:
+def _preflight(client, job: Job, stop: StopRequest) -> tuple[dict[str, str], float, float]:
     """Every worker can import sim_core, runs the driver's code (the same sources) and has
     its compiled kernel loaded; (worker versions, seconds a variant takes on the slowest,
     CPU seconds it takes on the slowest).
@@ -417,14 +418,14 @@ def _preflight(client, job: Job, stop: threading.Event) -> tuple[dict[str, str],
 
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 30.0,
-                stop: threading.Event | None = None) -> Iterator[Any]:
+                stop: StopRequest | None = None) -> Iterator[Any]:
     """A Dask client: on the cluster at ``scheduler``, or on an embedded LocalCluster
     (one single-threaded worker process per core, everything on 127.0.0.1). Reaching the
     scheduler and its first worker takes at most ``timeout_s`` and ends when ``stop`` is
     set (KeyboardInterrupt)."""
     from distributed import Client
 
-    stop = stop or threading.Event()
+    stop = stop or StopRequest()
     quiet = [logging.getLogger(n) for n in ("distributed", "tornado", "bokeh")]
     levels = [lg.level for lg in quiet]
     for lg in quiet:
@@ -454,12 +455,39 @@ def dask_client(scheduler: str | None, workers: int | None, timeout_s: float = 3
             # (distributed.utils cancel racing the close): not the user's business either
             for lg in quiet:
                 lg.setLevel(logging.CRITICAL)
+            if cluster is not None:  # the embedded workers write to this process's stderr
+                _quiet_workers(client)
             client.close()
             if cluster is not None:
                 cluster.close()
     finally:
         for lg, lv in zip(quiet, levels):
             lg.setLevel(lv)
+
+
+QUIET_LOGGERS = ("distributed", "tornado", "asyncio")
+
+
+def quiet_logging() -> None:
+    """This process's Dask, tornado and asyncio loggers (and their handlers) to CRITICAL."""
+    names = [n for n in logging.root.manager.loggerDict if n.partition(".")[0] in QUIET_LOGGERS]
+    for name in set(QUIET_LOGGERS) | set(names):
+        lg = logging.getLogger(name)
+        lg.setLevel(logging.CRITICAL)
+        for h in lg.handlers:
+            h.setLevel(logging.CRITICAL)
+
+
+def _quiet_workers(client, timeout_s: float = 5.0) -> None:
+    """Before the embedded cluster closes, its workers' loggers to CRITICAL: a worker whose close
+    lags the scheduler's (a loaded machine) logged "Failed to communicate with scheduler during
+    heartbeat" with a traceback onto the user's terminal after an interrupted sweep. Only then:
+    a worker's error during the sweep is still shown. A worker gone or stuck does not hold the
+    shutdown up beyond ``timeout_s``."""
+    try:
+        client.run(quiet_logging, on_error="ignore", callback_timeout=timeout_s)
+    except Exception:  # noqa: BLE001 - closing anyway: what is left to say is not the user's business
+        pass
 
 
 def local_cluster(n_workers: int, scheduler_port: int = 0, dashboard_address: str = "127.0.0.1:0"):
@@ -474,7 +502,7 @@ def local_cluster(n_workers: int, scheduler_port: int = 0, dashboard_address: st
                         worker_dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
 
 
-def _probe_scheduler(address: str, timeout_s: float, stop: threading.Event) -> dict:
+def _probe_scheduler(address: str, timeout_s: float, stop: StopRequest) -> dict:
     """Open and close one connection to the scheduler, handshake included, within
     ``timeout_s`` and watching ``stop``: distributed's own connect waits for the peer's
     handshake without a time limit, so a port held by anything else (an HTTP server, say)
@@ -529,7 +557,7 @@ def _probe_scheduler(address: str, timeout_s: float, stop: threading.Event) -> d
     return kwargs
 
 
-def _wait_for_a_worker(client, scheduler: str, timeout_s: float, stop: threading.Event) -> None:
+def _wait_for_a_worker(client, scheduler: str, timeout_s: float, stop: StopRequest) -> None:
     deadline = time.monotonic() + timeout_s
     while True:
         if stop.is_set():
