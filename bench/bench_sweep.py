@@ -16,7 +16,10 @@ Python (e.g. /work/wt/base and its .venv), each in a process of its own, one aft
     the workers during the sweep / CPU seconds of the bare runs, which other jobs on the
     shared cores move far less than wall times;
   * with ``--big N``: the whole ``driveline sweep`` of the Sobol' design of base N (10 N
-    variants; N = 1024: 10 240) on all cores, cluster start included;
+    variants; N = 1024: 10 240) on all cores, cluster start included; with the 1/2-worker runs,
+    ``command_overhead_ratio``: that command's wall x workers / (10 N x kernel_s_per_variant),
+    what an engineer waits for (cluster start, the workers' kernel loading, the summary and the
+    indices included), and ``run_overhead_ratio``, its run alone (the goal's definition);
   * with ``--example``: examples/sweep_clutch_spread.yaml with its integrator (auto) and
     with rk4, the largest per-variant difference of each output (the fast integrator's
     stated accuracy: 0.5 % for torques and energies, 2 ms for times).
@@ -202,7 +205,11 @@ def measure_tree(samples: int, integrators: list[str], big: int, repeat: int, tm
         r["scaling_2v1"] = r["2"]["sweep"]["variants_per_s"] / r["1"]["sweep"]["variants_per_s"]
         out[integ] = r
     if big:
-        out["big"] = big_sweep(tmp, big, integrators[0])
+        out["big"] = g = big_sweep(tmp, big, integrators[0])
+        if integrators[0] in out:  # what the engineer waits for, one-offs and all, against the kernel
+            bare = g["variants"] * out[integrators[0]]["kernel_s_per_variant"]
+            g["command_overhead_ratio"] = g["wall_s_total"] * g["workers"] / bare
+            g["run_overhead_ratio"] = g["run_wall_s"] * g["workers"] / bare
     return out
 
 
@@ -334,6 +341,9 @@ def print_report(out: dict, big: int) -> None:
                   f"`driveline sweep --no-plots`: {g['wall_s_total']:.1f} s for the command ({g['run_wall_s']:.1f} s running, {g['variants_per_s']:.1f} "
                   f"variants/s, chunks of {g['chunk_size']}, integrators {g['integrators']}, {g['failed_variants']} "
                   f"failed; load {g['load_before']} -> {g['load_after']})")
+            if "command_overhead_ratio" in g:
+                print(f"    against {g['variants']} x kernel_s_per_variant: the command x workers "
+                      f"{g['command_overhead_ratio']:.2f}, its run {g['run_overhead_ratio']:.2f}")
     if "base" in out:
         n = 10 * (big or 1024)
         for integ, r in out["base"].items():
