@@ -494,12 +494,16 @@ def local_cluster(n_workers: int, scheduler_port: int = 0, dashboard_address: st
     """The embedded LocalCluster (bench/bench_sweep.py starts the same): ``n_workers``
     single-threaded worker processes, every listening socket on 127.0.0.1 (the dashboards'
     HTTP servers too: with dashboard_address=None the scheduler's would still take
-    127.0.0.1:8787)."""
+    127.0.0.1:8787). The workers' statistical profiler is off: it sampled the running chunk's
+    stack 100 times a second for a dashboard nobody is shown (its address is not printed),
+    1.5-2 % of a worker's CPU (docs/sweeps.md)."""
+    import dask
     from distributed import LocalCluster
 
-    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        scheduler_port=scheduler_port, dashboard_address=dashboard_address,
-                        worker_dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+    with dask.config.set({"distributed.worker.profile.enabled": False}):  # the nannies pass it on
+        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            scheduler_port=scheduler_port, dashboard_address=dashboard_address,
+                            worker_dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
 
 
 def _probe_scheduler(address: str, timeout_s: float, stop: StopRequest) -> dict:

@@ -51,6 +51,10 @@ def test_a_worker_reuses_its_variants_buffers_instead_of_faulting_fresh_pages():
     chunk = Chunk(job, tuple((i, {"clutch.mu_kinetic": 0.25 + 0.01 * i}) for i in range(4)))
     with dask_client(None, 1) as client:
         r = client.submit(_faults_on_the_worker, chunk, pure=False).result()
+        # and the embedded worker's statistical profiler (a stack sample every 10 ms) is off
+        import dask
+
+        assert set(client.run(lambda: dask.config.get("distributed.worker.profile.enabled")).values()) == {False}
     assert r["errors"] == [None] * 4
     assert r["fresh_mib"] >= 200, r  # 256 pages: the count sees fresh memory
     # a fresh series buffer would be ~240 pages a variant; reused: a handful
