@@ -70,14 +70,18 @@ def params_from_args(args: argparse.Namespace, scenario_run: bool = False, therm
     if scenario_run:
         for key, value in overrides.items():
             refuse_scenario_set_override(key, value)
+    from .thermal import refuse_ignored_by_thermal, with_thermal
+
     if not thermal:
-        return load_params(getattr(args, "params", None), overrides)
+        params = load_params(getattr(args, "params", None), overrides)
+        refuse_ignored_by_thermal(params, overrides)  # a file with its own clutch_thermal section
+        return params
     from .params import with_overrides
-    from .thermal import with_thermal
 
     heat = {k: v for k, v in overrides.items() if k.startswith(THERMAL_PREFIX)}
     params = with_thermal(load_params(getattr(args, "params", None),
                                       {k: v for k, v in overrides.items() if k not in heat}))
+    refuse_ignored_by_thermal(params, overrides)
     return with_overrides(params, heat) if heat else params
 
 

@@ -58,6 +58,11 @@ def check_step_s(step_s, integrator: str) -> float:
     return float(step_s)
 
 
+class FastRefused(ParameterError):
+    """The fast integrator cannot run this driveline (RK4 can): a sweep's ``auto`` runs it
+    under RK4 (``why``: the reason alone)."""
+
+
 class SimulationDiverged(RuntimeError):
     """The state became non-finite; the simulator refuses to go on until reset."""
 
@@ -231,15 +236,16 @@ class Simulator:
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
         if integrator == "fast" and self.params.tyre_road is not None:
-            raise ParameterError(f"{self.params.source}: the fast integrator has no tyre-road slip model "
-                                 f"(the parameter set has a tyre_road section): use --integrator rk4")
+            raise FastRefused(f"{self.params.source}: the fast integrator has no tyre-road slip model "
+                              f"(the parameter set has a tyre_road section): use --integrator rk4",
+                              why="tyre-road slip (fast has no model of it)")
         self.integrator = integrator
         self.step_s = check_step_s(step_s, integrator)
         self.governor_speed_rpm = governor_speed_rpm
         self.plant = build_plant(self.params, initial.gear, governor_speed_rpm, clamp_ramp_s)
         self.description = self.plant.description
         if integrator == "fast" and (why := codegen.fast_refusal(self.description)):
-            raise ParameterError(f"{self.params.source}: {why}: use --integrator rk4")
+            raise FastRefused(f"{self.params.source}: {why}: use --integrator rk4", why=why)
         self.layout = lay = self.plant.layout
         self._p = self.plant.p
         self._k = codegen.scalar_kernels(self.description)  # the compiled kernels of this topology

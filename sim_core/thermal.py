@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .layout import THERMAL_CHANNELS
-from .params import VehicleModel, from_dict, to_dict
+from .params import ParameterError, VehicleModel, from_dict, to_dict
 
 SECTION_FILE = "clutch_thermal.yaml"
 BODIES = ("facing", "pressure_plate", "flywheel")
@@ -27,6 +27,20 @@ def reference_section() -> dict:
 
     path = Path(str(resources.files("sim_core") / "data" / SECTION_FILE))
     return load_yaml(path.read_text(), str(path))["clutch_thermal"]
+
+
+# a thermal clutch's mu_k is its table at the facing's temperature (codegen's thermal_mu): an
+# override of clutch.mu_kinetic would change nothing, silently, so it is refused (sweeps, --set)
+THERMAL_REPLACES = "clutch.mu_kinetic"
+THERMAL_REPLACES_WHY = ("has no effect with a thermal clutch: its mu_k comes from clutch_thermal.mu_kinetic_points "
+                        "at the facing temperature; change clutch_thermal.* instead (or run without the thermal clutch)")
+
+
+def refuse_ignored_by_thermal(params: VehicleModel, overrides) -> None:
+    """A --set the thermal clutch ignores: one clear error instead of an unchanged result."""
+    if params.clutch_thermal is not None and THERMAL_REPLACES in overrides:
+        raise ParameterError(f"--set {THERMAL_REPLACES}={overrides[THERMAL_REPLACES]}: {THERMAL_REPLACES_WHY}",
+                             key=THERMAL_REPLACES, why=THERMAL_REPLACES_WHY)
 
 
 def with_thermal(params: VehicleModel, **changes: float) -> VehicleModel:

@@ -134,7 +134,7 @@ def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str 
     moved to RK4, why (``integrator_note``). A case whose simulation fails (diverged,
     invalid) gives a row with NaN outputs and the reason in ``error``; the rest of the chunk
     goes on. Only outputs read off a time series make a run record one."""
-    from ..simulator import INTEGRATORS, SimulationDiverged
+    from ..simulator import INTEGRATORS, FastRefused, SimulationDiverged
     from .auto import fast_rejects, outside_gate
 
     if integrator not in INTEGRATORS + ("auto",):
@@ -157,6 +157,11 @@ def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str 
             t0 = time.perf_counter()
             try:
                 h = simulate_case(case, "fast", record, torques)
+            except FastRefused as exc:  # a driveline fast cannot run at all (a coupling on J1, say)
+                if integrator == "auto":
+                    notes[case.index] = exc.why
+                    continue
+                h = exc
             except SimulationDiverged as exc:
                 if integrator == "auto":  # its first clause: where and how it gave up
                     notes[case.index], tried[case.index] = str(exc).split(":")[0], time.perf_counter() - t0

@@ -53,6 +53,7 @@ def check_vehicle_keys(spec: "SweepSpec", f: "YamlFile", extra_overrides: dict[s
     """Every swept key exists, is a number (or a choice given as values), and each end of
     its range passes the parameter set's own checks; the base set itself loads."""
     from ..scenario import Scenario
+    from ..thermal import THERMAL_REPLACES, THERMAL_REPLACES_WHY, refuse_ignored_by_thermal
 
     for key, value in extra_overrides.items():
         refuse_scenario_set_override(key, value)
@@ -64,6 +65,9 @@ def check_vehicle_keys(spec: "SweepSpec", f: "YamlFile", extra_overrides: dict[s
     except ParameterError as exc:
         where = ("set",) if spec.fixed else ("params",)
         raise f.error(where, f"base parameter set: {exc}") from None
+    refuse_ignored_by_thermal(base, extra_overrides)
+    if base.clutch_thermal is not None and THERMAL_REPLACES in spec.fixed:
+        raise f.error(("set", THERMAL_REPLACES), THERMAL_REPLACES_WHY)
     try:
         scenario = spec.load_scenario()
     except (ParameterError, TypeError) as exc:
@@ -87,6 +91,8 @@ def check_vehicle_keys(spec: "SweepSpec", f: "YamlFile", extra_overrides: dict[s
             continue
         if scenario_run_ignores(ps.key):
             raise f.error(path, scenario_run_ignores(ps.key))
+        if ps.key == THERMAL_REPLACES and base.clutch_thermal is not None:
+            raise f.error(path, THERMAL_REPLACES_WHY)
         if ps.key not in flat:
             near = difflib.get_close_matches(ps.key, list(flat) + [SCENARIO_PREFIX + s for s in scen_fields], n=1)
             hint = f" (did you mean {near[0]}?)" if near else " (a dotted key as for --set, or scenario.FIELD)"

@@ -89,6 +89,16 @@ def test_set_reaches_the_thermal_clutch_the_command_adds(capsys):
         params_from_args(ns("clutch_thermal.nope=1"), thermal=True)
     with pytest.raises(ParameterError, match=r"--set clutch_thermal.facing_initial_c=-500: must be within"):
         params_from_args(ns("clutch_thermal.facing_initial_c=-500"), thermal=True)
+    # mu_k of a thermal clutch is its table's: a --set of clutch.mu_kinetic would change nothing
+    # (a user test: two values, bit-identical results, no word), so it is refused
+    with pytest.raises(ParameterError, match=r"--set clutch.mu_kinetic=0.2: has no effect with a thermal clutch"):
+        params_from_args(ns("clutch.mu_kinetic=0.2"), thermal=True)
+    assert params_from_args(ns("clutch.mu_kinetic=0.2")).clutch.mu_kinetic == 0.2  # the plain clutch takes it
+    assert driveline(["simulate", "--thermal", "--set", "clutch.mu_kinetic=0.2"]) == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        "driveline simulate: error: --set clutch.mu_kinetic=0.2: has no effect with a thermal clutch: its mu_k comes "
+        "from clutch_thermal.mu_kinetic_points at the facing temperature; change clutch_thermal.* instead (or run "
+        "without the thermal clutch)"]
 
     assert driveline(["abuse", "--events", "1", "--event-duration", "0.3", "--json",
                       "--set", "clutch_thermal.facing_initial_c=300"]) == 0

@@ -173,3 +173,23 @@ def test_fast_chunks_hold_about_half_a_second_of_a_worker_cpu():
     assert auto_chunk_size(spec, 10_240, 2, 1e-4) == FAST_CHUNK_CAP
     assert auto_chunk_size(spec, 100, 2, 1e-4) == 13  # four tasks per worker at least
     assert auto_chunk_size(dataclasses.replace(spec, integrator="rk4"), 10_240, 2, 0.0125) == NV
+
+
+def test_auto_runs_a_driveline_fast_refuses_under_rk4_and_says_why():
+    """An absorber on J1 (the engine's inertia): the fast integrator refuses the driveline at
+    its start, so auto runs the variant under RK4 with that reason, the same numbers as RK4
+    (found by a user test: every variant failed with NaN outputs)."""
+    from sim_core.params import from_dict, to_dict
+
+    p = load_params()
+    m = from_dict({**to_dict(p), "absorbers": {"dmf": {  # tests/sim/test_absorbers.py's flywheel absorber
+        "kind": "tuned", "at": "J1", "inertia_kg_m2": 0.02, "stiffness_nm_per_rad": 711.0,
+        "damping_nm_s_per_rad": 0.75}}}, source="test absorbers")
+    case = Case(0, m, load_scenario("snap_start").replace(duration_s=0.05))
+    auto, = run_variants([case], OUTS, "auto")
+    rk4, = run_variants([case], OUTS, "rk4")
+    assert auto["integrator"] == "rk4" and "no coupling on the engine's inertia J1" in auto["integrator_note"]
+    assert not auto.get("error") and all(_same(auto[k], rk4[k]) for k in OUTS), (auto, rk4)
+    fast, = run_variants([case], OUTS, "fast")
+    assert fast["integrator"] == "fast" and "use --integrator rk4" in fast["error"]
+    assert all(math.isnan(fast[k]) for k in OUTS)

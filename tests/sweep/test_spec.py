@@ -67,6 +67,9 @@ def test_the_good_spec_loads(tmp_path):
     ("monte_carlo\n  samples: 8", "grid", 8, "needs 'points'"),  # the spec is one line shorter
     ("    std: 50", "    std: 0", 14, "must be > 0"),
     ("[0.25, 0.30]", "[0.25, 0.30", 11, "not valid YAML"),
+    # an input the model ignores: a thermal clutch takes mu_k from its table (a user test: every
+    # variant gave the same outputs, so a Sobol' index of 0 for friction)
+    ("name: checks", "name: checks\nthermal: true", 10, "has no effect with a thermal clutch"),
 ])
 def test_bad_spec_names_file_and_line(tmp_path, capsys, old, new, line, words):
     assert old in GOOD
