@@ -26,8 +26,10 @@ from __future__ import annotations
 
 from typing import Iterable
 
+import numpy as np
+
 from ..durability import DURABILITY_ELEMENTS
-from ..history import PEAK_ROWS
+from ..history import FFT_WINDOW_S, PEAK_ROWS
 
 # elements whose peaks the fast run gives within the gate (the clutch damper, the gear mesh
 # and the clutch itself not: 6 %, 2.7 % and 1.3 % off RK4 in the gate's cases)
@@ -51,9 +53,18 @@ def outside_gate(outputs: Iterable[str]) -> list[str]:
     return [o for o in outputs if o not in FAST_OUTPUTS]
 
 
-def fast_rejects(h) -> str | None:
+def fast_rejects(h, outputs: Iterable[str] = ()) -> str | None:
     """Why a finished fast run's result is outside the gate (then RK4 runs the variant), or
-    None: the clutch re-slipped after locking up (stick-slip)."""
+    None: the clutch re-slipped after locking up (stick-slip); or an ``fft_peak_hz`` output's
+    window (FFT_WINDOW_S after the peak) runs past the end of the run: the gate held it on
+    whole windows only, and on a cut one fast's 0.5 ms record and RK4's give different
+    readings (a user test: 1.4 % apart at 1.2 s, 60 % at 0.15 s)."""
     if h.breakaways > 0:
         return f"stick-slip: fast saw {h.breakaways} re-slip{'s' if h.breakaways != 1 else ''} after lock-up"
+    for o in outputs:
+        head, _, element = o.partition(".")
+        if head == "fft_peak_hz":
+            t, y = h.t, h.torque(element)
+            if t.size and float(t[int(np.argmax(np.abs(y)))]) + FFT_WINDOW_S > float(t[-1]):
+                return f"{o}: its {FFT_WINDOW_S:g} s window after the peak runs past the end of the run"
     return None

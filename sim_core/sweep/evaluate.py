@@ -169,8 +169,8 @@ def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str 
                 h = exc
             except (ParameterError, ValueError) as exc:
                 h = exc
-            if integrator == "auto" and not isinstance(h, Exception) and fast_rejects(h):
-                notes[case.index], tried[case.index] = fast_rejects(h), time.perf_counter() - t0
+            if integrator == "auto" and not isinstance(h, Exception) and (why := fast_rejects(h, outputs)):
+                notes[case.index], tried[case.index] = why, time.perf_counter() - t0
                 continue
             rows[case.index] = _row(case, h, outputs, time.perf_counter() - t0, "fast")
     rk4 = [c for c in cases if c.index not in rows]

@@ -193,3 +193,17 @@ def test_auto_runs_a_driveline_fast_refuses_under_rk4_and_says_why():
     fast, = run_variants([case], OUTS, "fast")
     assert fast["integrator"] == "fast" and "use --integrator rk4" in fast["error"]
     assert all(math.isnan(fast[k]) for k in OUTS)
+
+
+def test_auto_runs_rk4_where_the_fft_window_runs_past_the_end_of_the_run():
+    """fft_peak_hz reads 1.5 s after the peak (at ~0.12 s): a 1.2 s run cuts that window, where
+    fast's and RK4's readings part (a user test: 1.4 % apart), so auto runs RK4 there; a 2 s
+    run holds the whole window and stays fast."""
+    outs = ["peak_torque_nm.driveshaft_lh", "fft_peak_hz.driveshaft_lh"]
+    p = load_params()
+    cut, whole = (Case(i, p, load_scenario("snap_start").replace(duration_s=d)) for i, d in ((0, 1.2), (1, 2.0)))
+    rows = run_variants([cut, whole], outs, "auto")
+    assert rows[0]["integrator"] == "rk4" and "fft_peak_hz.driveshaft_lh: its 1.5 s window" in rows[0]["integrator_note"]
+    assert rows[1]["integrator"] == "fast" and not rows[1].get("integrator_note")
+    rk4 = run_variants([cut], outs, "rk4")[0]
+    assert rows[0]["fft_peak_hz.driveshaft_lh"] == rk4["fft_peak_hz.driveshaft_lh"]
