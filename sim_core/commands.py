@@ -424,6 +424,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         for sig, handler in old.items():
             signal.signal(sig, handler)
     for name in outcome.damaged_parts:
+        if name == "design.parquet":
+            print(f"driveline sweep: design.parquet was corrupted or missing (not the design the spec draws): "
+                  f"moved to {outcome.out_dir / 'damaged'}, written again from the spec", file=sys.stderr)
+            continue
         print(f"driveline sweep: rows/{name} was damaged (its checksum did not match): moved to "
               f"{outcome.out_dir / 'damaged'}, its variants ran again", file=sys.stderr)
     try:

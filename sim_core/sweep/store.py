@@ -133,7 +133,7 @@ class SweepStore:
         for stale in (root / "rows").glob(".part-*.tmp"):  # a chunk being written when the driver died
             stale.unlink(missing_ok=True)
         store = cls(root, spec, design.size)
-        store.damaged = _quarantine(root)
+        store.damaged = _quarantine(root) + _mend_design(root, spec, design)
         return store
 
     def begin(self) -> None:
@@ -248,7 +248,37 @@ def read_manifest(root: str | Path) -> dict:
 
 
 def read_design(root: str | Path) -> pa.Table:
-    return pq.read_table(Path(root) / "design.parquet")
+    path = Path(root) / "design.parquet"
+    try:
+        return pq.read_table(path)
+    except (OSError, pa.ArrowException) as exc:
+        raise StoreError(f"{path}: corrupted or missing ({_first_line(exc)}): --resume with the sweep's spec "
+                         f"writes it again") from None
+
+
+def _first_line(exc: BaseException) -> str:
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+
+
+def _mend_design(root: Path, spec: SweepSpec, design: Design) -> list[str]:
+    """A resumed sweep's design.parquet against the design the spec draws (the same seed: the
+    same table): a missing, unreadable or altered one (the report reads its unit-cube points
+    for the sensitivity indices) is moved into OUT/damaged/ and written again. Returns
+    ["design.parquet"] if it was, else []."""
+    path = root / "design.parquet"
+    want = _design_table(spec, design)
+    try:
+        if pq.read_table(path).equals(want):
+            return []
+    except (OSError, pa.ArrowException):
+        pass
+    if path.exists():
+        (root / DAMAGED).mkdir(exist_ok=True)
+        os.replace(path, root / DAMAGED / path.name)
+    buf = pa.BufferOutputStream()
+    pq.write_table(want, buf)
+    _write_atomic(path, buf.getvalue().to_pybytes())
+    return [path.name]
 
 
 def _variants(parts: list[Path]) -> np.ndarray:

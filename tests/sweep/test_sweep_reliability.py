@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -297,6 +298,35 @@ def test_a_damaged_part_is_named_then_rerun_on_resume(finished, dask_cluster, ca
     assert (out / "damaged" / victim.name).exists()  # kept aside, not deleted
     after = pq.read_table(out / "results.parquet")
     assert after.column("variant").to_pylist() == list(range(48))
+    assert after.column("y").to_pylist() == before.column("y").to_pylist()
+
+
+@pytest.mark.parametrize("damage", ["truncated", "value changed", "missing"])
+def test_a_damaged_design_file_is_named_then_written_again_on_resume(finished, dask_cluster, capsys, damage):
+    """design.parquet holds the unit-cube points the sensitivity indices are read off: a
+    truncated, altered or missing one is refused by name (no traceback), and --resume moves it
+    aside and writes the spec's design again (a user test: a pyarrow traceback on resume)."""
+    from sim_core.sweep import report as R
+    from sim_core.sweep.store import StoreError
+
+    spec, out, before = finished
+    path = out / "design.parquet"
+    good = pq.read_table(path)
+    if damage == "truncated":
+        path.write_bytes(path.read_bytes()[:100])
+    elif damage == "value changed":
+        col = good.column_names[1]
+        pq.write_table(good.set_column(1, col, pa.array([v + 1e-9 for v in good.column(col).to_pylist()])), path)
+    else:
+        path.unlink()
+    if damage != "value changed":  # a readable, altered design is only found against the spec
+        with pytest.raises(StoreError, match="design.parquet: corrupted or missing"):
+            R.load(out)
+    rc, err = _resume(capsys, spec, out, dask_cluster)
+    assert rc == 0 and "design.parquet was corrupted or missing" in err and "Traceback" not in err, err
+    assert pq.read_table(path).equals(good)
+    assert (out / "damaged" / "design.parquet").exists() is (damage != "missing")  # kept aside, not deleted
+    after = pq.read_table(out / "results.parquet")
     assert after.column("y").to_pylist() == before.column("y").to_pylist()
 
 
