@@ -4,6 +4,7 @@ from __future__ import annotations
 import pytest
 
 from sim_core.cli import main
+from sim_core.params import builtin_params_path
 from sim_core.sweep import SpecError, load_spec
 
 from .conftest import write_spec
@@ -70,6 +71,10 @@ def test_the_good_spec_loads(tmp_path):
     # an input the model ignores: a thermal clutch takes mu_k from its table (a user test: every
     # variant gave the same outputs, so a Sobol' index of 0 for friction)
     ("name: checks", "name: checks\nthermal: true", 10, "has no effect with a thermal clutch"),
+    # a base set the fast integrator cannot run at all: refused before anything runs (a user
+    # test: every row failed, exit 0)
+    ("name: checks", f"name: checks\nintegrator: fast\nparams: {builtin_params_path('measured_car')}", 2,
+     "no tyre-road slip model (the parameter set has a tyre_road section): use integrator: auto"),
 ])
 def test_bad_spec_names_file_and_line(tmp_path, capsys, old, new, line, words):
     assert old in GOOD
