@@ -63,6 +63,17 @@ class FastRefused(ParameterError):
     under RK4 (``why``: the reason alone)."""
 
 
+def fast_refusal_of(params: VehicleModel, description) -> tuple[str, str] | None:
+    """Why the fast integrator cannot run a parameter set's driveline, as (the reason, its short
+    form for a sweep row's note), or None: it can. The one check the Simulator and a sweep spec
+    make (no tyre-road slip model; the topologies codegen.fast_refusal names)."""
+    if params.tyre_road is not None:
+        return ("the fast integrator has no tyre-road slip model (the parameter set has a tyre_road section)",
+                "tyre-road slip (fast has no model of it)")
+    why = codegen.fast_refusal(description)
+    return None if why is None else (why, why)
+
+
 class SimulationDiverged(RuntimeError):
     """The state became non-finite; the simulator refuses to go on until reset."""
 
@@ -235,17 +246,13 @@ class Simulator:
         _check_start(self.params, initial)
         if integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {integrator!r}")
-        if integrator == "fast" and self.params.tyre_road is not None:
-            raise FastRefused(f"{self.params.source}: the fast integrator has no tyre-road slip model "
-                              f"(the parameter set has a tyre_road section): use --integrator rk4",
-                              why="tyre-road slip (fast has no model of it)")
         self.integrator = integrator
         self.step_s = check_step_s(step_s, integrator)
         self.governor_speed_rpm = governor_speed_rpm
         self.plant = build_plant(self.params, initial.gear, governor_speed_rpm, clamp_ramp_s)
         self.description = self.plant.description
-        if integrator == "fast" and (why := codegen.fast_refusal(self.description)):
-            raise FastRefused(f"{self.params.source}: {why}: use --integrator rk4", why=why)
+        if integrator == "fast" and (refusal := fast_refusal_of(self.params, self.description)):
+            raise FastRefused(f"{self.params.source}: {refusal[0]}: use --integrator rk4", why=refusal[1])
         self.layout = lay = self.plant.layout
         self._p = self.plant.p
         self._k = codegen.scalar_kernels(self.description)  # the compiled kernels of this topology

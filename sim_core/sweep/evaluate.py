@@ -151,13 +151,10 @@ def run_variants(cases: Sequence[Case], outputs: Sequence[str], integrator: str 
         for case in cases:
             if case.index in notes:
                 continue
-            if integrator == "auto" and case.params.tyre_road is not None:
-                notes[case.index] = "tyre-road slip (fast has no model of it)"
-                continue
             t0 = time.perf_counter()
             try:
                 h = simulate_case(case, "fast", record, torques)
-            except FastRefused as exc:  # a driveline fast cannot run at all (a coupling on J1, say)
+            except FastRefused as exc:  # a driveline fast cannot run at all (tyre-road slip, a coupling on J1)
                 if integrator == "auto":
                     notes[case.index] = exc.why
                     continue

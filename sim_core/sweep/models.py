@@ -73,13 +73,12 @@ def check_vehicle_keys(spec: "SweepSpec", f: "YamlFile", extra_overrides: dict[s
     except (ParameterError, TypeError) as exc:
         raise f.error(("scenario_set",) if spec.scenario_set else ("scenario",), str(exc)) from None
     if spec.integrator == "fast":  # a driveline fast cannot run: every row would fail (auto runs RK4 there)
-        from ..codegen import fast_refusal
         from ..description import structure
+        from ..simulator import fast_refusal_of
 
-        why = ("the fast integrator has no tyre-road slip model (the parameter set has a tyre_road section)"
-               if base.tyre_road is not None else fast_refusal(structure(base, scenario.gear)))
-        if why:
-            raise f.error(("integrator",), f"{why}: use integrator: auto (RK4 for such variants) or rk4")
+        refusal = fast_refusal_of(base, structure(base, scenario.gear))
+        if refusal:
+            raise f.error(("integrator",), f"{refusal[0]}: use integrator: auto (RK4 for such variants) or rk4")
     flat = _flatten(to_dict(base))
     scen_fields = {k for k, v in vars(scenario).items() if isinstance(v, float)}
     swept = set(spec.input_names)
