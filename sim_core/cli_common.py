@@ -74,15 +74,15 @@ def params_from_args(args: argparse.Namespace, scenario_run: bool = False, therm
 
     if not thermal:
         params = load_params(getattr(args, "params", None), overrides)
-        refuse_ignored_by_thermal(params, overrides)  # a file with its own clutch_thermal section
-        return params
-    from .params import with_overrides
+    else:
+        from .params import with_overrides
 
-    heat = {k: v for k, v in overrides.items() if k.startswith(THERMAL_PREFIX)}
-    params = with_thermal(load_params(getattr(args, "params", None),
-                                      {k: v for k, v in overrides.items() if k not in heat}))
-    refuse_ignored_by_thermal(params, overrides)
-    return with_overrides(params, heat) if heat else params
+        heat = {k: v for k, v in overrides.items() if k.startswith(THERMAL_PREFIX)}
+        params = with_thermal(load_params(getattr(args, "params", None),
+                                          {k: v for k, v in overrides.items() if k not in heat}))
+        params = with_overrides(params, heat) if heat else params
+    refuse_ignored_by_thermal(params, overrides)  # the run's clutch, or a file's own clutch_thermal section
+    return params
 
 
 def to_jsonable(obj: Any) -> Any:

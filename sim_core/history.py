@@ -278,10 +278,15 @@ def dominant_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, t1: float) ->
     return float(f[k])
 
 
+def fft_window(t: np.ndarray, y: np.ndarray, window_s: float = FFT_WINDOW_S) -> tuple[float, float]:
+    """The window ``fft_peak_hz`` reads: ``window_s`` after the trace's peak (largest-magnitude sample)."""
+    t_peak = float(t[int(np.argmax(np.abs(y)))])
+    return t_peak, t_peak + window_s
+
+
 def fft_peak_hz(t: np.ndarray, y: np.ndarray, window_s: float = FFT_WINDOW_S) -> float:
     """Largest FFT peak of a trace over ``window_s`` after its peak (largest-magnitude sample)."""
-    t_peak = float(t[int(np.argmax(np.abs(y)))])
-    return dominant_frequency_hz(t, y, t_peak, t_peak + window_s)
+    return dominant_frequency_hz(t, y, *fft_window(t, y, window_s))
 
 
 def oscillation_frequency_hz(t: np.ndarray, y: np.ndarray, t0: float, sign: float = 1.0, half_cycles: int = 3,

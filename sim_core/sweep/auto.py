@@ -26,10 +26,8 @@ from __future__ import annotations
 
 from typing import Iterable
 
-import numpy as np
-
 from ..durability import DURABILITY_ELEMENTS
-from ..history import FFT_WINDOW_S, PEAK_ROWS
+from ..history import FFT_WINDOW_S, PEAK_ROWS, fft_window
 
 # elements whose peaks the fast run gives within the gate (the clutch damper, the gear mesh
 # and the clutch itself not: 6 %, 2.7 % and 1.3 % off RK4 in the gate's cases)
@@ -63,8 +61,6 @@ def fast_rejects(h, outputs: Iterable[str] = ()) -> str | None:
         return f"stick-slip: fast saw {h.breakaways} re-slip{'s' if h.breakaways != 1 else ''} after lock-up"
     for o in outputs:
         head, _, element = o.partition(".")
-        if head == "fft_peak_hz":
-            t, y = h.t, h.torque(element)
-            if t.size and float(t[int(np.argmax(np.abs(y)))]) + FFT_WINDOW_S > float(t[-1]):
-                return f"{o}: its {FFT_WINDOW_S:g} s window after the peak runs past the end of the run"
+        if head == "fft_peak_hz" and h.t.size and fft_window(h.t, h.torque(element))[1] > float(h.t[-1]):
+            return f"{o}: its {FFT_WINDOW_S:g} s window after the peak runs past the end of the run"
     return None
