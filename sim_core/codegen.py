@@ -135,6 +135,16 @@ class Scalar:
             s += f" {t[0]} {t[1:]}"
         return s
 
+    def coupling_inputs(self) -> list[str]:
+        """What the couplings' lines read: the angles f_i and speeds w_i, the tables' offsets,
+        the gear ratios (``deriv`` and ``coupling_torques`` alike)."""
+        d, lay, n = self.d, self.lay, self.d.n_dof
+        L = [f"    f{i} = x[{i}]  # {j.name} {j.description}" for i, j in enumerate(d.inertias)]
+        L += [f"    w{i} = x[{n + i}]" for i in range(n)]
+        L += self.tables()
+        L += [f"    r_{e.name} = {_p(lay, e.name, 'ratio')}  # {e.name}: gear ratio, signed" for e in self.cs if e.geared]
+        return L
+
     def tables(self) -> list[str]:
         """Offsets and sizes of the tables, as the packed vector holds them (their sizes are
         numbers of the parameter set, so the offsets are found at run time)."""
@@ -154,13 +164,8 @@ class Scalar:
              '    """dx/dt at state x with clamp load and throttle held; fills the coupling torques and',
              '    the aux outputs. One line per element, every read before any write."""']
         n = d.n_dof
-        L += [f"    f{i} = x[{i}]  # {j.name} {j.description}" for i, j in enumerate(d.inertias)]
-        L += [f"    w{i} = x[{n + i}]" for i in range(n)]
-        L += self.tables()
+        L += self.coupling_inputs()
         # couplings: torque on the driving side (spring + damper) and damper power
-        for e in self.cs:
-            if e.geared:
-                L.append(f"    r_{e.name} = {_p(lay, e.name, 'ratio')}  # {e.name}: gear ratio, signed")
         for e in self.cs:
             L.append(f"    {self.coupling(e)}  # {e.name}: {e.description}")
         eng, cl, road = d.engine, d.clutch, d.road
@@ -324,15 +329,11 @@ class Scalar:
         the columns ``perm`` names (the kept channels first, so a history is a view of them).
         A sweep whose outputs read one torque series skips the rest of the right-hand side at
         every record (about half of what recording cost a fast run)."""
-        d, lay = self.d, self.lay
-        n = d.n_dof
+        lay = self.lay
         L = [JIT, "def coupling_torques(x, p, elem_t, want):",
              '    """elem_t[i]: the torque of coupling i where want[i] (the same line as deriv\'s), NaN',
              '    elsewhere."""']
-        L += [f"    f{i} = x[{i}]" for i in range(n)]
-        L += [f"    w{i} = x[{n + i}]" for i in range(n)]
-        L += self.tables()
-        L += [f"    r_{e.name} = {_p(lay, e.name, 'ratio')}" for e in self.cs if e.geared]
+        L += self.coupling_inputs()
         for i, e in enumerate(self.cs):
             L += [f"    if want[{i}]:", f"        {self.coupling(e)}  # {e.name}", f"        elem_t[{i}] = t_{e.name}",
                   "    else:", f"        elem_t[{i}] = np.nan"]
